@@ -1,0 +1,197 @@
+"""Files in and out: unit-carrying CSV tables, point clouds, safe (atomic, no-clobber) writes.
+
+Every CSV column carries its unit in its name (``x_mm``, ``v_mm_s``, ``t_s``). Writers never
+overwrite an existing file unless ``force=True``, and write through a temporary file in the same
+folder followed by a rename, so a reader never sees a half-written file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, OutputExistsError
+
+__all__ = [
+    "XYZ_COLUMNS",
+    "atomic_path",
+    "check_writable",
+    "read_csv",
+    "read_points_csv",
+    "write_csv",
+    "write_points_csv",
+    "write_json",
+    "read_point_cloud",
+    "write_point_cloud",
+]
+
+logger = logging.getLogger(__name__)
+
+XYZ_COLUMNS = ("x_mm", "y_mm", "z_mm")
+
+
+def check_writable(path: str | os.PathLike, force: bool = False) -> Path:
+    """Return ``path`` as a Path after checking it may be written.
+
+    Raises:
+        OutputExistsError: ``path`` exists and ``force`` is false.
+    """
+    path = Path(path)
+    if path.exists() and not force:
+        raise OutputExistsError(path)
+    return path
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success rename it onto ``path``.
+
+    The parent folder is created. On an exception the temporary file is removed and ``path``
+    is untouched. The suffix is kept so writers that look at it (open3d) pick the right format.
+    """
+    path = check_writable(path, force)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        yield tmp
+        if not force and path.exists():  # someone else wrote it meanwhile
+            raise OutputExistsError(path)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_csv(
+    path: str | os.PathLike,
+    columns: Sequence[str],
+    data: np.ndarray,
+    *,
+    force: bool = False,
+    fmt: str = "%.9g",
+) -> Path:
+    """Write a (rows, len(columns)) float array as CSV with a header line.
+
+    Args:
+        path: output file.
+        columns: column names, each carrying its unit (``x_mm``).
+        data: array of shape (rows, len(columns)).
+        force: overwrite an existing file.
+        fmt: number format.
+    """
+    data = np.asarray(data, dtype=float)
+    if data.ndim != 2 or data.shape[1] != len(columns):
+        raise InputError(f"Expected data of shape (rows, {len(columns)}), got {data.shape}")
+    with atomic_path(path, force) as tmp:
+        np.savetxt(tmp, data, delimiter=",", header=",".join(columns), comments="", fmt=fmt)
+    logger.debug("wrote %s (%d rows)", path, len(data))
+    return Path(path)
+
+
+def read_csv(path: str | os.PathLike, required: Sequence[str] = ()) -> dict[str, np.ndarray]:
+    """Read a CSV with a header line into ``{column: (rows,) float array}``.
+
+    Raises:
+        InputError: the file is missing, empty, not numeric, or lacks a required column.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    try:
+        with path.open() as f:
+            header = f.readline().strip()
+        names = [c.strip() for c in header.split(",")]
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise InputError(f"{path}: not a numeric CSV with a header line ({exc})") from None
+    missing = [c for c in required if c not in names]
+    if missing:
+        raise InputError(f"{path}: missing column(s) {', '.join(missing)}; header is '{header}'")
+    if data.size == 0:
+        raise InputError(f"{path}: no data rows")
+    if data.shape[1] != len(names):
+        raise InputError(f"{path}: {data.shape[1]} values per row but {len(names)} in the header")
+    return {name: data[:, i] for i, name in enumerate(names)}
+
+
+def read_points_csv(path: str | os.PathLike) -> np.ndarray:
+    """Read the ``x_mm,y_mm,z_mm`` columns of a CSV as an (N, 3) array in mm."""
+    cols = read_csv(path, XYZ_COLUMNS)
+    return np.column_stack([cols[c] for c in XYZ_COLUMNS])
+
+
+def write_points_csv(
+    path: str | os.PathLike,
+    points: np.ndarray,
+    *,
+    extra: dict[str, np.ndarray] | None = None,
+    force: bool = False,
+) -> Path:
+    """Write (N, 3) points in mm as ``x_mm,y_mm,z_mm`` plus optional extra (N,) columns."""
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"Expected points of shape (N, 3), got {points.shape}")
+    extra = extra or {}
+    cols = list(XYZ_COLUMNS) + list(extra)
+    data = np.column_stack([points] + [np.asarray(v, float).reshape(len(points), -1) for v in extra.values()])
+    return write_csv(path, cols, data, force=force)
+
+
+def write_json(path: str | os.PathLike, obj, *, force: bool = False) -> Path:
+    """Write ``obj`` as indented JSON (numpy scalars and arrays converted), atomically."""
+
+    def default(o):
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, os.PathLike):
+            return os.fspath(o)
+        raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+    with atomic_path(path, force) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2, default=default, sort_keys=False) + "\n")
+    return Path(path)
+
+
+def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
+    """Read a point cloud file (PLY, PCD, XYZ; or a CSV with x_mm,y_mm,z_mm) as (N, 3) mm.
+
+    Raises:
+        InputError: missing file or a format open3d cannot read.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    if path.suffix.lower() == ".csv":
+        return read_points_csv(path)
+    import open3d as o3d
+
+    pcd = o3d.io.read_point_cloud(str(path))
+    pts = np.asarray(pcd.points, dtype=float)
+    if pts.size == 0 and path.stat().st_size > 0 and path.suffix.lower() not in {".ply", ".pcd", ".xyz", ".pts"}:
+        raise InputError(f"{path}: unknown point cloud format '{path.suffix}' (use PLY, PCD, XYZ or CSV)")
+    return pts.reshape(-1, 3)
+
+
+def write_point_cloud(path: str | os.PathLike, points: np.ndarray, *, force: bool = False) -> Path:
+    """Write (N, 3) points in mm as a binary PLY (or PCD/XYZ by suffix), atomically."""
+    import open3d as o3d
+
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise InputError(f"Expected points of shape (N, 3), got {points.shape}")
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    with atomic_path(path, force) as tmp:
+        if not o3d.io.write_point_cloud(str(tmp), pcd, write_ascii=False):
+            raise InputError(f"{path}: open3d could not write this format")
+    return Path(path)

@@ -1,0 +1,211 @@
+"""The PyBullet world of the cell, and the one place where millimetres become metres.
+
+The library works in millimetres and seconds; PyBullet and URDF files work in metres. Every
+call into PyBullet that takes or returns a length goes through :class:`World`, which converts
+at its boundary with :func:`to_m` / :func:`to_mm`. Quaternions are PyBullet's (x, y, z, w).
+
+A :class:`World` owns one physics client (DIRECT by default, GUI on request) and passes its
+client id to every PyBullet call; it never touches PyBullet's global default connection.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet as pb
+
+from .errors import InputError, SimulationError
+
+__all__ = ["M_PER_MM", "to_m", "to_mm", "World", "RayHits"]
+
+logger = logging.getLogger(__name__)
+
+M_PER_MM = 1e-3
+"""Metres per millimetre: the only unit conversion of the library."""
+
+# rayTestBatch takes at most MAX_RAY_INTERSECTION_BATCH_SIZE rays per call, and a batch of exactly
+# that size given as numpy arrays was seen to return no results silently: stay below it.
+_RAY_CHUNK = pb.MAX_RAY_INTERSECTION_BATCH_SIZE - 1
+
+
+def to_m(x_mm) -> np.ndarray:
+    """Lengths in mm -> m (float array of the same shape)."""
+    return np.asarray(x_mm, dtype=float) * M_PER_MM
+
+
+def to_mm(x_m) -> np.ndarray:
+    """Lengths in m -> mm (float array of the same shape)."""
+    return np.asarray(x_m, dtype=float) / M_PER_MM
+
+
+@dataclass(frozen=True)
+class RayHits:
+    """Results of a batch of ray tests, one row per ray.
+
+    Attributes:
+        body: (N,) int, PyBullet body id hit, -1 where nothing was hit.
+        link: (N,) int, link index hit (-1 for the base or no hit).
+        fraction: (N,) hit fraction along the ray in [0, 1]; 1 where nothing was hit.
+        position: (N, 3) hit point in mm, world frame (NaN-free: the ray end where no hit).
+        normal: (N, 3) unit surface normal at the hit, world frame (zeros where no hit).
+    """
+
+    body: np.ndarray
+    link: np.ndarray
+    fraction: np.ndarray
+    position: np.ndarray
+    normal: np.ndarray
+
+    @property
+    def hit(self) -> np.ndarray:
+        """(N,) bool, True where the ray hit a body."""
+        return self.body >= 0
+
+
+class World:
+    """One PyBullet physics client and the cell's bodies in it; a context manager.
+
+    Args:
+        gui: open the PyBullet GUI instead of DIRECT mode.
+        timestep_s: fixed physics step in [s].
+        gravity_mm_s2: gravity vector in [mm/s^2], world frame (z up).
+    """
+
+    def __init__(self, gui: bool = False, timestep_s: float = 1e-3,
+                 gravity_mm_s2=(0.0, 0.0, -9810.0)):
+        if not timestep_s > 0:
+            raise InputError(f"timestep_s must be > 0, got {timestep_s}")
+        self.gui = gui
+        self.timestep_s = float(timestep_s)
+        mode = pb.GUI if gui else pb.DIRECT
+        self.client = pb.connect(mode)
+        if self.client < 0:
+            raise SimulationError("could not connect to PyBullet" + (" (GUI needs a display)" if gui else ""))
+        pb.setTimeStep(self.timestep_s, physicsClientId=self.client)
+        pb.setGravity(*to_m(gravity_mm_s2), physicsClientId=self.client)
+        self.gravity_mm_s2 = np.asarray(gravity_mm_s2, dtype=float)
+        logger.debug("PyBullet client %d connected (%s)", self.client, "GUI" if gui else "DIRECT")
+
+    # -- connection -------------------------------------------------------------------------
+    def close(self) -> None:
+        """Disconnect the client (idempotent)."""
+        if self.client is not None and self.client >= 0:
+            try:
+                pb.disconnect(physicsClientId=self.client)
+            except pb.error:  # already gone
+                pass
+            self.client = -1
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):  # pragma: no cover - safety net only
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # -- bodies ----------------------------------------------------------------------------
+    def load_urdf(self, path: str | os.PathLike, position_mm=(0.0, 0.0, 0.0),
+                  orientation_xyzw=(0.0, 0.0, 0.0, 1.0), *, fixed: bool = True,
+                  flags: int = 0) -> int:
+        """Load a URDF with its base at a pose given in mm; returns the body id.
+
+        Raises:
+            InputError: the file is missing or PyBullet cannot parse it.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"{path}: no such URDF file")
+        try:
+            return pb.loadURDF(str(path), to_m(position_mm).tolist(), list(orientation_xyzw),
+                               useFixedBase=fixed, flags=flags, physicsClientId=self.client)
+        except pb.error as exc:
+            raise InputError(f"{path}: PyBullet cannot load this URDF ({exc})") from None
+
+    def add_mesh(self, vertices_mm: np.ndarray, faces: np.ndarray, position_mm=(0.0, 0.0, 0.0),
+                 orientation_xyzw=(0.0, 0.0, 0.0, 1.0), *, rgba=(0.85, 0.8, 0.7, 1.0)) -> int:
+        """Add a static triangle mesh (concave allowed) as a body; returns the body id.
+
+        Args:
+            vertices_mm: (V, 3) vertices in mm, in the body's own frame.
+            faces: (F, 3) vertex indices, counter-clockwise seen from outside.
+            position_mm: (3,) body origin in the world, mm.
+            orientation_xyzw: (4,) body orientation, quaternion (x, y, z, w).
+        """
+        v = to_m(vertices_mm).reshape(-1, 3)
+        f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        if len(v) == 0 or len(f) == 0:
+            raise InputError("mesh has no vertices or no faces")
+        col = pb.createCollisionShape(pb.GEOM_MESH, vertices=v.tolist(), indices=f.ravel().tolist(),
+                                      physicsClientId=self.client)
+        vis = pb.createVisualShape(pb.GEOM_MESH, vertices=v.tolist(), indices=f.ravel().tolist(),
+                                   rgbaColor=list(rgba), physicsClientId=self.client)
+        if col < 0:
+            raise SimulationError("PyBullet could not create a collision shape from the mesh")
+        return pb.createMultiBody(0.0, col, vis, to_m(position_mm).tolist(), list(orientation_xyzw),
+                                  physicsClientId=self.client)
+
+    def remove(self, body: int) -> None:
+        """Remove a body from the world."""
+        pb.removeBody(body, physicsClientId=self.client)
+
+    def set_pose(self, body: int, position_mm, orientation_xyzw=(0.0, 0.0, 0.0, 1.0)) -> None:
+        """Teleport a body's base to a pose (mm, quaternion xyzw)."""
+        pb.resetBasePositionAndOrientation(body, to_m(position_mm).tolist(), list(orientation_xyzw),
+                                           physicsClientId=self.client)
+
+    def pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """A body's base pose: ((3,) position in mm, (4,) quaternion xyzw)."""
+        p, q = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        return to_mm(p), np.asarray(q, dtype=float)
+
+    def step(self, n: int = 1) -> None:
+        """Advance the physics by ``n`` fixed steps."""
+        for _ in range(n):
+            pb.stepSimulation(physicsClientId=self.client)
+
+    # -- ray casting ------------------------------------------------------------------------
+    def ray_test(self, from_mm: np.ndarray, to_mm_: np.ndarray, *, threads: int = 0) -> RayHits:
+        """Cast rays against every body of the world (PyBullet ``rayTestBatch``).
+
+        Args:
+            from_mm: (N, 3) ray starts in mm, world frame.
+            to_mm_: (N, 3) ray ends in mm, world frame.
+            threads: PyBullet's numThreads: 0 = all cores, 1 = one thread.
+
+        Returns:
+            RayHits with one row per ray (the first hit along each ray).
+        """
+        a = to_m(from_mm).reshape(-1, 3)
+        b = to_m(to_mm_).reshape(-1, 3)
+        if a.shape != b.shape:
+            raise InputError(f"ray starts {a.shape} and ends {b.shape} differ in shape")
+        n = len(a)
+        body = np.full(n, -1, dtype=np.int64)
+        link = np.full(n, -1, dtype=np.int64)
+        frac = np.ones(n)
+        pos = np.empty((n, 3))
+        nrm = np.zeros((n, 3))
+        for s in range(0, n, _RAY_CHUNK):
+            e = min(n, s + _RAY_CHUNK)
+            res = pb.rayTestBatch(a[s:e], b[s:e], numThreads=threads, physicsClientId=self.client)
+            if len(res) != e - s:
+                raise SimulationError(f"rayTestBatch returned {len(res)} results for {e - s} rays")
+            body[s:e] = [r[0] for r in res]
+            link[s:e] = [r[1] for r in res]
+            frac[s:e] = [r[2] for r in res]
+            pos[s:e] = [r[3] for r in res]
+            nrm[s:e] = [r[4] for r in res]
+        miss = body < 0
+        frac[miss] = 1.0
+        pos[miss] = b[miss]
+        nrm[miss] = 0.0
+        return RayHits(body, link, frac, to_mm(pos), nrm)
