@@ -19,6 +19,25 @@ from .errors import (
     ScanError,
     SimulationError,
 )
+from .planner import TIMING_LAWS, Trajectory, plan, plot_trajectory
+from .robot import (
+    Arm,
+    CellLayout,
+    JointTrajectory,
+    TrackingLog,
+    check_reach,
+    execute,
+    fk,
+    fk_yourdfpy,
+    load_arm,
+    load_station,
+    nozzle_down,
+    offset_along_tool,
+    solve_ik,
+    tool_rotations,
+)
+from .spline import CatmullRom
+from .timing import Limits
 from .world import World
 
 __version__ = "0.1.0"
@@ -41,4 +60,26 @@ __all__ = [
     "SimulationError",
     # world
     "World",
+    # planner
+    "plan",
+    "Trajectory",
+    "TIMING_LAWS",
+    "Limits",
+    "CatmullRom",
+    "plot_trajectory",
+    # robot
+    "CellLayout",
+    "Arm",
+    "JointTrajectory",
+    "TrackingLog",
+    "load_arm",
+    "load_station",
+    "fk",
+    "fk_yourdfpy",
+    "check_reach",
+    "tool_rotations",
+    "nozzle_down",
+    "offset_along_tool",
+    "solve_ik",
+    "execute",
 ]

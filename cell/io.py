@@ -178,7 +178,8 @@ def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
 
     pcd = o3d.io.read_point_cloud(str(path))
     pts = np.asarray(pcd.points, dtype=float)
-    if pts.size == 0 and path.stat().st_size > 0 and path.suffix.lower() not in {".ply", ".pcd", ".xyz", ".pts"}:
+    known = {".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts"}
+    if pts.size == 0 and path.suffix.lower() not in known:
         raise InputError(f"{path}: unknown point cloud format '{path.suffix}' (use PLY, PCD, XYZ or CSV)")
     return pts.reshape(-1, 3)
 

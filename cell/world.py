@@ -12,13 +12,38 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
 
 from .errors import InputError, SimulationError
+
+
+def _import_pybullet_quietly():
+    """Import pybullet without the build-time banner it writes to stderr (the CLI's error channel)."""
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    sys.stderr.flush()
+    try:
+        saved, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    except OSError:  # no usable fd 2 (embedded interpreters): import plainly
+        import pybullet
+
+        return pybullet
+    os.dup2(null, 2)
+    try:
+        import pybullet
+
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+    return pybullet
+
+
+pb = _import_pybullet_quietly()
 
 __all__ = ["M_PER_MM", "to_m", "to_mm", "World", "RayHits"]
 

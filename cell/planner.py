@@ -1,0 +1,309 @@
+"""The task-space trajectory planner: ``plan()`` and the ``Trajectory`` it returns.
+
+``plan`` puts the paper's Catmull-Rom path (:mod:`cell.spline`) through the knots and times it
+with one of the laws of :mod:`cell.timing`. All positions are in mm, in the frame the knots are
+given in; times in s.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, KnotError, LimitError
+from .io import write_csv
+from .spline import CatmullRom, eval_timed
+from .timing import Limits, PhasePlane, UniformScale, phase_plane, uniform_scale_factor
+
+__all__ = ["TIMING_LAWS", "TRAJECTORY_COLUMNS", "Trajectory", "plan", "check_knots", "plot_trajectory"]
+
+logger = logging.getLogger(__name__)
+
+TIMING_LAWS = ("uniform-scale", "time-optimal", "constant-speed")
+
+TRAJECTORY_COLUMNS = ("t_s", "x_mm", "y_mm", "z_mm", "vx_mm_s", "vy_mm_s", "vz_mm_s",
+                      "ax_mm_s2", "ay_mm_s2", "az_mm_s2")
+
+_CLOSED_MODES = {False: "open", True: "periodic", "open": "open", "periodic": "periodic",
+                 "paper": "paper"}
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A timed TCP trajectory through knots.
+
+    Attributes:
+        knots: (n, 3) the knots as given, mm.
+        spline: the geometric path (for ``closed="paper"`` it runs through the knots and back to
+            the first one).
+        law: the timing law (``UniformScale`` or ``PhasePlane``).
+        timing: the law's name.
+        limits: the limits it was planned for.
+        closed: "open", "periodic" or "paper".
+        knot_times: times [s] at which the path passes each knot; for closed paths one more
+            entry, the return to the first knot (= ``duration``).
+    """
+
+    knots: np.ndarray
+    spline: CatmullRom
+    law: UniformScale | PhasePlane
+    timing: str
+    limits: Limits
+    closed: str
+    knot_times: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        t = self.law.time_at(self.spline.params)
+        t[0], t[-1] = 0.0, self.law.duration
+        object.__setattr__(self, "knot_times", t)
+
+    @property
+    def duration(self) -> float:
+        """Motion time in [s]."""
+        return float(self.law.duration)
+
+    @property
+    def beta(self) -> float:
+        """The knot-time exponent of the path."""
+        return self.spline.beta
+
+    def sample(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position [mm], velocity [mm/s] and acceleration [mm/s^2] at times ``t`` [s].
+
+        Args:
+            t: (N,) times in [0, duration] (values outside are clamped to the ends).
+
+        Returns:
+            ``(pos, vel, acc)``, each of shape (N, 3).
+        """
+        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
+        u, ud, udd = self.law.param(t)
+        return eval_timed(self.spline.params, self.spline.coeffs, u, ud, udd)
+
+    def times(self, rate_hz: float) -> np.ndarray:
+        """Sample times at ``rate_hz``: 0, 1/rate, ..., and exactly ``duration`` last."""
+        if not (np.isfinite(rate_hz) and rate_hz > 0):
+            raise LimitError(f"rate must be a finite number > 0 Hz, got {rate_hz}", "rate", rate_hz)
+        n = int(np.floor(self.duration * rate_hz * (1 + 1e-12)))
+        t = np.arange(n + 1) / rate_hz
+        if self.duration - t[-1] > 1e-9 / rate_hz:
+            t = np.append(t, self.duration)
+        else:
+            t[-1] = self.duration
+        return t
+
+    def sample_rate(self, rate_hz: float):
+        """``(t, pos, vel, acc)`` at a controller rate (see :meth:`times`)."""
+        t = self.times(rate_hz)
+        return (t, *self.sample(t))
+
+    def knot_phase(self, t) -> np.ndarray:
+        """Fractional knot index at times ``t``: i at knot i, i + 0.5 halfway in parameter to the
+        next one; for closed paths it runs up to n (= back at knot 0)."""
+        u, _, _ = self.law.param(np.clip(np.atleast_1d(np.asarray(t, float)), 0, self.duration))
+        return self.spline.knot_phase(u)
+
+    def arc_length(self) -> float:
+        """Path length in [mm]."""
+        return float(self.spline.arc_length().sum())
+
+    def max_speed(self) -> float:
+        """Exact maximum TCP speed [mm/s] (norm; for per-axis limits, the largest axis speed)."""
+        if isinstance(self.law, UniformScale):
+            s = (self.spline.max_abs_axis_speed_per_segment().max() if self.limits.per_axis
+                 else self.spline.max_speed_per_segment().max())
+            return float(s / self.law.k)
+        return float(_dense_max(self, 1))
+
+    def max_acceleration(self) -> float:
+        """Exact maximum TCP acceleration [mm/s^2] (norm, or largest axis with per-axis)."""
+        if isinstance(self.law, UniformScale):
+            s = (self.spline.max_abs_axis_acceleration_per_segment().max() if self.limits.per_axis
+                 else self.spline.max_acceleration_per_segment().max())
+            return float(s / self.law.k**2)
+        return float(_dense_max(self, 2))
+
+    def to_csv(self, path: str | os.PathLike, rate_hz: float = 1000.0, *, force: bool = False) -> Path:
+        """Write the trajectory at ``rate_hz`` with header :data:`TRAJECTORY_COLUMNS`."""
+        t, p, v, a = self.sample_rate(rate_hz)
+        return write_csv(path, TRAJECTORY_COLUMNS, np.column_stack([t, p, v, a]), force=force,
+                         fmt="%.10g")
+
+
+def _dense_max(traj: Trajectory, order: int, per_interval: int = 16) -> float:
+    """Max of |vel| (order 1) or |acc| (order 2) sampled densely within every grid interval.
+
+    For phase-plane laws the planner bounds both exactly already; this is the measurement."""
+    law = traj.law
+    frac = np.linspace(0.0, 1.0, per_interval + 1)
+    t = (law.t[:-1, None] + np.diff(law.t)[:, None] * frac).ravel()
+    vals = traj.sample(t)[order]
+    return np.abs(vals).max() if traj.limits.per_axis else np.linalg.norm(vals, axis=1).max()
+
+
+def check_knots(knots, *, closed: bool = False, drop_duplicates: bool = False) -> np.ndarray:
+    """Validate knots and return them as an (n, 3) float array.
+
+    Args:
+        knots: (n, 3) positions in mm.
+        closed: the knots describe a loop (the last knot is followed by the first one).
+        drop_duplicates: drop knots equal to their predecessor (with a warning) instead of failing.
+
+    Raises:
+        KnotError: wrong shape, too few knots, non-finite values, or consecutive duplicates.
+    """
+    try:
+        k = np.asarray(knots, dtype=float)
+    except (TypeError, ValueError):
+        raise KnotError("knots must be numbers: an (n, 3) array in mm") from None
+    if k.ndim != 2 or k.shape[1] != 3:
+        raise KnotError(f"Expected knots of shape (n, 3) in mm, got {k.shape}")
+    bad = np.flatnonzero(~np.all(np.isfinite(k), axis=1))
+    if len(bad):
+        raise KnotError(f"knot {bad[0]} is not finite: {k[bad[0]].tolist()}", int(bad[0]))
+    scale = max(float(np.ptp(k, axis=0).max()) if len(k) else 0.0, 1e-300)
+    nxt = np.roll(k, -1, axis=0) if closed else k[1:]
+    dup = np.linalg.norm(nxt - k[: len(nxt)], axis=1) <= 1e-12 * scale
+    if dup.any():
+        idx = np.flatnonzero(dup)
+        if not drop_duplicates:
+            j = int(idx[0])
+            other = (j + 1) % len(k)
+            raise KnotError(f"knots {j} and {other} coincide ({k[j].tolist()}): zero-length "
+                            "interval; remove it or pass drop_duplicates=True", other)
+        keep = np.ones(len(k), bool)
+        keep[(idx + 1) % len(k)] = False
+        if not keep.any():
+            keep[0] = True
+        warnings.warn(f"dropped {int((~keep).sum())} duplicate knot(s) at {((idx + 1) % len(k)).tolist()}",
+                      UserWarning, stacklevel=3)
+        k = k[keep]
+    need = 3 if closed else 2
+    if len(k) < need:
+        what = " for a closed loop" if closed else ""
+        raise KnotError(f"need at least {need} distinct knots{what}, got {len(k)}")
+    return k
+
+
+def _check_limit(name: str, value) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise LimitError(f"{name} must be a number, got {value!r}", name, None) from None
+    if not (np.isfinite(value) and value > 0):
+        raise LimitError(f"{name} must be a finite number > 0, got {value}", name, value)
+    return value
+
+
+def plan(knots, *, beta: float = 1.0, v_max: float, a_max: float, timing: str = "uniform-scale",
+         closed: bool | str = False, speed: float | None = None, per_axis: bool = False,
+         drop_duplicates: bool = False, grid: int = 2000) -> Trajectory:
+    """Plan a task-space trajectory through knots (the paper's method, and beyond).
+
+    Args:
+        knots: (n, 3) knot positions in mm.
+        beta: knot-time exponent in [0, 1]: 0 uniform, 0.5 centripetal, 1 chordal (Eq. 4).
+        v_max: TCP speed limit in [mm/s].
+        a_max: TCP acceleration limit in [mm/s^2].
+        timing: ``"uniform-scale"`` (paper, Eq. 10-12 corrected), ``"time-optimal"`` or
+            ``"constant-speed"``.
+        closed: ``False``/``"open"`` (rest to rest through the knots, virtual end points of
+            Eq. 8-9); ``"paper"`` (a loop the paper's way: the first knot repeated at the end,
+            rest to rest, with a corner at the seam); ``True``/``"periodic"`` (a C1 loop with
+            periodic control points, starting and stopping at rest at knot 0; not with
+            ``uniform-scale``, which cannot bring it to rest).
+        speed: cruise speed in [mm/s] for ``constant-speed`` (default ``v_max``; at most v_max).
+        per_axis: apply the limits to each Cartesian axis instead of the norms.
+        drop_duplicates: drop consecutive duplicate knots with a warning instead of failing.
+        grid: about how many phase-plane intervals the time-optimal laws use.
+
+    Returns:
+        The :class:`Trajectory`.
+
+    Raises:
+        KnotError: bad knots (shape, count, non-finite, duplicates), naming the knot.
+        LimitError: a non-positive or non-finite limit, or a law that cannot serve the request.
+        InputError: unknown timing law, closed mode or beta out of range.
+    """
+    if timing not in TIMING_LAWS:
+        raise InputError(f"unknown timing law {timing!r}; choose one of {', '.join(TIMING_LAWS)}")
+    mode = _CLOSED_MODES.get(closed) if isinstance(closed, (bool, str)) else None
+    if mode is None:
+        raise InputError(f"closed must be False, True, 'open', 'periodic' or 'paper', got {closed!r}")
+    try:
+        beta = float(beta)
+    except (TypeError, ValueError):
+        raise InputError(f"beta must be a number in [0, 1], got {beta!r}") from None
+    if not 0.0 <= beta <= 1.0:
+        raise InputError(f"beta must be in [0, 1], got {beta}")
+    limits = Limits(_check_limit("v_max", v_max), _check_limit("a_max", a_max), bool(per_axis))
+    k = check_knots(knots, closed=mode != "open", drop_duplicates=drop_duplicates)
+    if mode == "periodic" and timing == "uniform-scale":
+        raise LimitError("timing 'uniform-scale' cannot start and stop at rest on a periodic loop "
+                         "(closed=True); use timing='time-optimal' or 'constant-speed', or "
+                         "closed='paper' for the paper's rest-to-rest loop", "timing")
+    path_knots = np.vstack([k, k[:1]]) if mode == "paper" else k
+    spline = CatmullRom.through(path_knots, beta, periodic=mode == "periodic")
+    if timing == "uniform-scale":
+        factor, _, _ = uniform_scale_factor(spline, limits)
+        law = UniformScale(factor, spline.length_param)
+    else:
+        if timing == "constant-speed":
+            cruise = limits.v_max if speed is None else _check_limit("speed", speed)
+            if cruise > limits.v_max * (1 + 1e-12):
+                raise LimitError(f"speed {cruise} mm/s exceeds v_max {limits.v_max} mm/s", "speed", cruise)
+            limits_law = Limits(cruise, limits.a_max, limits.per_axis)
+        else:
+            limits_law = limits
+        law = phase_plane(spline, limits_law, grid=int(grid))
+        if mode != "periodic":
+            # The grid solution is optimal to within its grid; on near-cusp paths (hairpins) the
+            # paper's uniform scaling, also feasible here, can be marginally faster: keep the best.
+            factor, _, _ = uniform_scale_factor(spline, limits_law)
+            if factor * spline.length_param < law.duration:
+                logger.info("uniform scaling beats the %s grid solution (%.6f s < %.6f s): used",
+                            timing, factor * spline.length_param, law.duration)
+                law = UniformScale(factor, spline.length_param)
+    traj = Trajectory(k, spline, law, timing, limits, mode)
+    logger.info("planned %d knots (%s, beta=%g, %s): %.4f s", len(k), mode, beta, timing, traj.duration)
+    return traj
+
+
+def plot_trajectory(traj: Trajectory, path: str | os.PathLike, *, rate_hz: float = 1000.0,
+                    title: str | None = None, force: bool = False) -> Path:
+    """Save a PNG: the path seen from above with the knots numbered, speed and acceleration
+    against time with the limits drawn."""
+    from .plots import figure, save_figure
+
+    t, p, v, a = traj.sample_rate(rate_hz)
+    fig, ax = figure(1, 3, figsize=(15, 4.2))
+    ax[0].plot(p[:, 0], p[:, 1], "-", lw=1.2, label="path")
+    k = traj.knots
+    ax[0].plot(k[:, 0], k[:, 1], "o", ms=4, mfc="none", label="knots")
+    if len(k) <= 60:
+        for i, q in enumerate(k):
+            ax[0].annotate(str(i + 1), q[:2], textcoords="offset points", xytext=(4, 4), fontsize=8)
+    ax[0].set_aspect("equal", adjustable="datalim")
+    ax[0].set(xlabel="x [mm]", ylabel="y [mm]", title="path (top view)")
+    ax[0].legend(fontsize=8)
+    norm = (lambda q: np.abs(q).max(axis=1)) if traj.limits.per_axis else \
+        (lambda q: np.linalg.norm(q, axis=1))
+    kind = "largest axis" if traj.limits.per_axis else "norm"
+    ax[1].plot(t, norm(v), lw=1.2)
+    ax[1].axhline(traj.limits.v_max, color="r", ls="--", lw=0.8, label="v_max")
+    ax[1].set(xlabel="t [s]", ylabel=f"speed ({kind}) [mm/s]", title="TCP speed")
+    ax[2].plot(t, norm(a), lw=1.2)
+    ax[2].axhline(traj.limits.a_max, color="r", ls="--", lw=0.8, label="a_max")
+    ax[2].set(xlabel="t [s]", ylabel=f"acceleration ({kind}) [mm/s²]", title="TCP acceleration")
+    for axis in ax[1:]:
+        for tk in traj.knot_times:
+            axis.axvline(tk, color="0.85", lw=0.5, zorder=0)
+        axis.legend(fontsize=8)
+    fig.suptitle(title or f"{traj.timing}, beta={traj.beta:g}, {len(traj.knots)} knots, "
+                 f"T={traj.duration:.3f} s")
+    return save_figure(fig, path, force=force)
