@@ -6,6 +6,9 @@ Quaternions are PyBullet's order (x, y, z, w).
 
 import logging
 
+# isort: off
+from .world import World  # first: it imports pybullet without the banner pybullet prints
+# isort: on
 from .errors import (
     CellError,
     InputError,
@@ -38,7 +41,6 @@ from .robot import (
 )
 from .spline import CatmullRom
 from .timing import Limits
-from .world import World
 
 __version__ = "0.1.0"
 

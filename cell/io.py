@@ -12,6 +12,7 @@ import json
 import logging
 import os
 import tempfile
+import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -110,7 +111,9 @@ def read_csv(path: str | os.PathLike, required: Sequence[str] = ()) -> dict[str,
         with path.open() as f:
             header = f.readline().strip()
         names = [c.strip() for c in header.split(",")]
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "input contained no data": ours below
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except ValueError as exc:
         raise InputError(f"{path}: not a numeric CSV with a header line ({exc})") from None
     missing = [c for c in required if c not in names]

@@ -90,7 +90,8 @@ class Trajectory:
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise LimitError(f"rate must be a finite number > 0 Hz, got {rate_hz}", "rate", rate_hz)
         n = int(np.floor(self.duration * rate_hz * (1 + 1e-12)))
-        t = np.arange(n + 1) / rate_hz
+        t = np.arange(n + 1, dtype=float)
+        t /= rate_hz
         if self.duration - t[-1] > 1e-9 / rate_hz:
             t = np.append(t, self.duration)
         else:

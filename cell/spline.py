@@ -135,15 +135,7 @@ class CatmullRom:
         |P'|^2 is a quartic in tau; its maxima lie at the segment ends or at real roots of
         d|P'|^2/dtau = 2 P'.P'' (a cubic), found in closed form.
         """
-        c1, c2, c3 = self.coeffs[:, 1], self.coeffs[:, 2], self.coeffs[:, 3]
-        h = np.diff(self.params)
-        # P'.P''/2 = c1.c2 + (3 c1.c3 + 2 c2.c2) tau + 9 c2.c3 tau^2 + 9 c3.c3 tau^3
-        dot = lambda a, b: np.einsum("ij,ij->i", a, b)  # noqa: E731
-        cub = np.stack([9.0 * dot(c3, c3), 9.0 * dot(c2, c3), 3.0 * dot(c1, c3) + 2.0 * dot(c2, c2),
-                        dot(c1, c2)], axis=1)
-        tau = np.concatenate([np.zeros((len(h), 1)), h[:, None], real_roots_cubic(cub, h)], axis=1)
-        v = c1[:, None] + tau[..., None] * (2.0 * c2[:, None] + 3.0 * tau[..., None] * c3[:, None])
-        return np.sqrt(np.max(np.einsum("ijk,ijk->ij", v, v), axis=1))
+        return _max_speed(self.params, self.coeffs)
 
     def max_acceleration_per_segment(self) -> np.ndarray:
         """(s,) exact maximum of |P''(u)| over each segment.
@@ -284,12 +276,41 @@ def real_roots_cubic(coef, upper):
 
 
 @njit(cache=True)
+def _max_speed(params, coeffs):
+    """Exact max of |P'| per segment: ends and the roots of P'.P'' (compiled, one pass)."""
+    s = coeffs.shape[0]
+    out = np.empty(s)
+    cub = np.empty((1, 4))
+    hi = np.empty(1)
+    for i in range(s):
+        c1, c2, c3 = coeffs[i, 1], coeffs[i, 2], coeffs[i, 3]
+        # P'.P''/2 = c1.c2 + (3 c1.c3 + 2 c2.c2) tau + 9 c2.c3 tau^2 + 9 c3.c3 tau^3
+        cub[0, 0] = 9.0 * np.dot(c3, c3)
+        cub[0, 1] = 9.0 * np.dot(c2, c3)
+        cub[0, 2] = 3.0 * np.dot(c1, c3) + 2.0 * np.dot(c2, c2)
+        cub[0, 3] = np.dot(c1, c2)
+        hi[0] = params[i + 1] - params[i]
+        roots = real_roots_cubic(cub, hi)
+        best = 0.0
+        for k in range(5):
+            t = 0.0 if k == 0 else (hi[0] if k == 1 else roots[0, k - 2])
+            v2 = 0.0
+            for d in range(3):
+                v = c1[d] + t * (2.0 * c2[d] + 3.0 * t * c3[d])
+                v2 += v * v
+            best = max(best, v2)
+        out[i] = np.sqrt(best)
+    return out
+
+
+@njit(cache=True)
 def eval_timed(params, coeffs, u, ud, udd):
     """Position, velocity and acceleration of a piecewise cubic under a timing law.
 
     For each sample k: ``pos = P(u_k)``, ``vel = P'(u_k) ud_k``,
     ``acc = P''(u_k) ud_k^2 + P'(u_k) udd_k``. ``ud`` and ``udd`` may have length 1 (broadcast).
-    A compiled loop: numpy's per-call overhead dominated the vectorised form (see
+    A compiled loop that walks the segments when ``u`` is sorted (O(N + s)) and bisects
+    otherwise: numpy's per-call overhead dominated the vectorised form (see
     benchmarks/bench_planner.py).
 
     Args:
@@ -304,21 +325,24 @@ def eval_timed(params, coeffs, u, ud, udd):
     pos = np.empty((n, 3))
     vel = np.empty((n, 3))
     acc = np.empty((n, 3))
-    idx = np.searchsorted(params, u, side="right") - 1
     bud = ud.shape[0] == 1
     budd = udd.shape[0] == 1
+    i = 0
     for k in range(n):
-        i = min(max(idx[k], 0), s - 1)
-        t = u[k] - params[i]
+        uk = u[k]
+        if uk < params[i]:  # not sorted: bisect
+            i = max(np.searchsorted(params, uk, side="right") - 1, 0)
+        while i < s - 1 and uk >= params[i + 1]:
+            i += 1
+        t = uk - params[i]
         g = ud[0] if bud else ud[k]
         w = udd[0] if budd else udd[k]
         g2 = g * g
         for d in range(3):
-            c0 = coeffs[i, 0, d]
             c1 = coeffs[i, 1, d]
             c2 = coeffs[i, 2, d]
             c3 = coeffs[i, 3, d]
-            pos[k, d] = c0 + t * (c1 + t * (c2 + t * c3))
+            pos[k, d] = coeffs[i, 0, d] + t * (c1 + t * (c2 + t * c3))
             dp = c1 + t * (2.0 * c2 + 3.0 * t * c3)
             vel[k, d] = dp * g
             acc[k, d] = (2.0 * c2 + 6.0 * t * c3) * g2 + dp * w
