@@ -49,7 +49,7 @@ def versus_cubic(name, knots, repeats, **kw):
     traj = cell.plan(knots, **kw)
     t = traj.times(1000.0)
     kt = traj.knot_times
-    path_knots = np.vstack([knots, knots[:1]]) if kw.get("closed") == "paper" else knots
+    path_knots = np.vstack([knots, knots[:1]]) if kw.get("closed") in ("paper", True) else knots
 
     def ours():
         tr = cell.plan(knots, **kw)

@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 __all__ = ["CatmullRom", "knot_parameters", "real_roots_cubic", "eval_timed"]
 
@@ -304,34 +304,16 @@ def _max_speed(params, coeffs):
 
 
 @njit(cache=True)
-def eval_timed(params, coeffs, u, ud, udd):
-    """Position, velocity and acceleration of a piecewise cubic under a timing law.
-
-    For each sample k: ``pos = P(u_k)``, ``vel = P'(u_k) ud_k``,
-    ``acc = P''(u_k) ud_k^2 + P'(u_k) udd_k``. ``ud`` and ``udd`` may have length 1 (broadcast).
-    A compiled loop that walks the segments when ``u`` is sorted (O(N + s)) and bisects
-    otherwise: numpy's per-call overhead dominated the vectorised form (see
-    benchmarks/bench_planner.py).
-
-    Args:
-        params: (s + 1,) segment boundaries; coeffs: (s, 4, 3) segment polynomials.
-        u, ud, udd: (N,) parameter and its first two time derivatives.
-
-    Returns:
-        (pos, vel, acc), each (N, 3).
-    """
-    n = u.shape[0]
+def _eval_range(params, coeffs, u, ud, udd, pos, vel, acc, k0, k1):
+    """Fill samples k0..k1-1 (see :func:`eval_timed`)."""
     s = coeffs.shape[0]
-    pos = np.empty((n, 3))
-    vel = np.empty((n, 3))
-    acc = np.empty((n, 3))
     bud = ud.shape[0] == 1
     budd = udd.shape[0] == 1
-    i = 0
-    for k in range(n):
+    i = min(max(np.searchsorted(params, u[k0], side="right") - 1, 0), s - 1) if k1 > k0 else 0
+    for k in range(k0, k1):
         uk = u[k]
         if uk < params[i]:  # not sorted: bisect
-            i = max(np.searchsorted(params, uk, side="right") - 1, 0)
+            i = min(max(np.searchsorted(params, uk, side="right") - 1, 0), s - 1)
         while i < s - 1 and uk >= params[i + 1]:
             i += 1
         t = uk - params[i]
@@ -346,4 +328,44 @@ def eval_timed(params, coeffs, u, ud, udd):
             dp = c1 + t * (2.0 * c2 + 3.0 * t * c3)
             vel[k, d] = dp * g
             acc[k, d] = (2.0 * c2 + 6.0 * t * c3) * g2 + dp * w
+
+
+@njit(cache=True)
+def _eval_serial(params, coeffs, u, ud, udd, pos, vel, acc):
+    _eval_range(params, coeffs, u, ud, udd, pos, vel, acc, 0, u.shape[0])
+
+
+@njit(cache=True, parallel=True)
+def _eval_parallel(params, coeffs, u, ud, udd, pos, vel, acc):
+    n = u.shape[0]
+    chunks = 64
+    for c in prange(chunks):
+        _eval_range(params, coeffs, u, ud, udd, pos, vel, acc, n * c // chunks, n * (c + 1) // chunks)
+
+
+_PARALLEL_FROM = 200_000  # samples; below this, starting threads costs more than it saves
+
+
+def eval_timed(params, coeffs, u, ud, udd):
+    """Position, velocity and acceleration of a piecewise cubic under a timing law.
+
+    For each sample k: ``pos = P(u_k)``, ``vel = P'(u_k) ud_k``,
+    ``acc = P''(u_k) ud_k^2 + P'(u_k) udd_k``. ``ud`` and ``udd`` may have length 1 (broadcast).
+    A compiled loop that walks the segments when ``u`` is sorted (O(N + s)) and bisects
+    otherwise, on all cores from 200 k samples: numpy's per-call overhead dominated the
+    vectorised form (see benchmarks/bench_planner.py).
+
+    Args:
+        params: (s + 1,) segment boundaries; coeffs: (s, 4, 3) segment polynomials.
+        u, ud, udd: (N,) parameter and its first two time derivatives.
+
+    Returns:
+        (pos, vel, acc), each (N, 3).
+    """
+    u = np.ascontiguousarray(u, dtype=float)
+    n = len(u)
+    pos, vel, acc = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    kernel = _eval_parallel if n >= _PARALLEL_FROM else _eval_serial
+    kernel(params, coeffs, u, np.ascontiguousarray(ud, dtype=float),
+           np.ascontiguousarray(udd, dtype=float), pos, vel, acc)
     return pos, vel, acc

@@ -221,6 +221,21 @@ def test_sampling_at_a_controller_rate():
     assert p.shape == v.shape == a.shape == (len(t), 3)
 
 
+@pytest.mark.parametrize("timing", LAWS)
+def test_sampling_order_and_ends(timing):
+    traj = plan(TASK2, beta=0.5, v_max=1000, a_max=2000, timing=timing)
+    t = np.linspace(0, traj.duration, 1001)
+    ref = traj.sample(t)
+    perm = np.random.default_rng(0).permutation(len(t))
+    for r, g in zip(ref, traj.sample(t[perm]), strict=True):
+        np.testing.assert_array_equal(g, r[perm])
+    end = traj.sample(traj.duration)
+    np.testing.assert_allclose(end[0][0], TASK2[-1], atol=1e-9)
+    np.testing.assert_allclose(end[1][0], 0, atol=1e-9)
+    big = np.linspace(0, traj.duration, 250_001)  # the multi-threaded path
+    np.testing.assert_allclose(traj.sample(big)[2][::250], traj.sample(big[::250])[2], rtol=0, atol=1e-12)
+
+
 def test_knot_phase_counts_knots():
     traj = plan(TASK2, beta=1, v_max=1000, a_max=2000, timing="time-optimal")
     np.testing.assert_allclose(traj.knot_phase(traj.knot_times), np.arange(5), atol=1e-6)
