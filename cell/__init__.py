@@ -9,6 +9,7 @@ import logging
 # isort: off
 from .world import World  # first: it imports pybullet without the banner pybullet prints
 # isort: on
+from .dataset import DatasetResult, generate_dataset, read_manifest, rebuild_manifest, sample_seed
 from .errors import (
     CellError,
     InputError,
@@ -69,6 +70,12 @@ __all__ = [
     "Limits",
     "CatmullRom",
     "plot_trajectory",
+    # dataset
+    "generate_dataset",
+    "DatasetResult",
+    "sample_seed",
+    "read_manifest",
+    "rebuild_manifest",
     # robot
     "CellLayout",
     "Arm",
