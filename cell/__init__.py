@@ -9,6 +9,8 @@ import logging
 # isort: off
 from .world import World  # first: it imports pybullet without the banner pybullet prints
 # isort: on
+from .conveyor import URDF_PATH as CONVEYOR_URDF
+from .conveyor import Conveyor, ConveyorConfig, SolePose
 from .dataset import DatasetResult, generate_dataset, read_manifest, rebuild_manifest, sample_seed
 from .errors import (
     CellError,
@@ -40,6 +42,8 @@ from .robot import (
     solve_ik,
     tool_rotations,
 )
+from .scanner import Scan, ScannerConfig, plot_scan, scan, scan_body
+from .sole import Sole, SoleSpec, load_sole, loop_length, make_sole, plot_sole, sole_length_mm
 from .spline import CatmullRom
 from .timing import Limits
 
@@ -70,6 +74,24 @@ __all__ = [
     "Limits",
     "CatmullRom",
     "plot_trajectory",
+    # sole
+    "SoleSpec",
+    "Sole",
+    "make_sole",
+    "load_sole",
+    "plot_sole",
+    "sole_length_mm",
+    "loop_length",
+    # conveyor + scanner
+    "ConveyorConfig",
+    "SolePose",
+    "Conveyor",
+    "CONVEYOR_URDF",
+    "ScannerConfig",
+    "Scan",
+    "scan",
+    "scan_body",
+    "plot_scan",
     # dataset
     "generate_dataset",
     "DatasetResult",

@@ -66,6 +66,9 @@ def atomic_path(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
         yield tmp
         if not force and path.exists():  # someone else wrote it meanwhile
             raise OutputExistsError(path)
+        umask = os.umask(0)  # mkstemp makes 0600 files: give the usual mode instead
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     finally:
         if tmp.exists():

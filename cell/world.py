@@ -169,10 +169,10 @@ class World:
         f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
         if len(v) == 0 or len(f) == 0:
             raise InputError("mesh has no vertices or no faces")
-        col = pb.createCollisionShape(pb.GEOM_MESH, vertices=v.tolist(), indices=f.ravel().tolist(),
-                                      physicsClientId=self.client)
-        vis = pb.createVisualShape(pb.GEOM_MESH, vertices=v.tolist(), indices=f.ravel().tolist(),
-                                   rgbaColor=list(rgba), physicsClientId=self.client)
+        v, f = v.tolist(), f.ravel().tolist()  # once for both shapes
+        col = pb.createCollisionShape(pb.GEOM_MESH, vertices=v, indices=f, physicsClientId=self.client)
+        vis = pb.createVisualShape(pb.GEOM_MESH, vertices=v, indices=f, rgbaColor=list(rgba),
+                                   physicsClientId=self.client)
         if col < 0:
             raise SimulationError("PyBullet could not create a collision shape from the mesh")
         return pb.createMultiBody(0.0, col, vis, to_m(position_mm).tolist(), list(orientation_xyzw),

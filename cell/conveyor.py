@@ -1,0 +1,288 @@
+"""The conveyor: the belt in PyBullet, its encoder, and the soles it carries.
+
+The belt (``urdf/conveyor.urdf``) is a fixed body whose top surface is the world plane z = 0;
+the world frame's origin lies on the scanner's laser plane, centred across the belt, +x the
+travel direction (ARCHITECTURE.md). The belt's motion is kinematic: an encoder reading
+``encoder_mm`` (belt travel since the start) moves every carried sole body with it. A sole sits
+at a fixed :class:`SolePose` in the *belt frame*, which equals the world frame at encoder 0:
+
+    world = R(yaw) @ p_sole + (x_mm + encoder_mm, y_mm, 0)
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, LimitError, MeshError
+from .sole import Sole
+from .world import World, to_mm
+
+__all__ = ["URDF_PATH", "ConveyorConfig", "SolePose", "Conveyor"]
+
+logger = logging.getLogger(__name__)
+
+URDF_PATH = Path(__file__).resolve().parents[1] / "urdf" / "conveyor.urdf"
+"""The project's conveyor model (belt 2000 x 400 mm, from world x = -700 to 1300 mm)."""
+
+
+def _finite(value, name: str, *, positive: bool = False, low=None, high=None) -> float:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise LimitError(f"{name} must be a finite number, got {value!r}", name, value)
+    if positive and value <= 0:
+        raise LimitError(f"{name} must be > 0, got {value}", name, value)
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise LimitError(f"{name} must be in [{low}, {high}], got {value}", name, value)
+    return float(value)
+
+
+@dataclass(frozen=True)
+class ConveyorConfig:
+    """Settings of the conveyor.
+
+    Attributes:
+        speed_mm_s: nominal belt speed in [mm/s].
+        belt_width_mm: belt width in [mm]; must match the URDF's belt.
+        belt_length_mm: belt length in [mm]; must match the URDF's belt.
+        jitter_frac: relative standard deviation of the belt speed when jitter is switched on
+            (by the scanner's ``belt_jitter``), 0..0.5.
+        jitter_tau_s: correlation time of that speed jitter in [s].
+        urdf: another conveyor URDF (its base link's collision box is the belt), None = ours.
+    """
+
+    speed_mm_s: float = 100.0
+    belt_width_mm: float = 400.0
+    belt_length_mm: float = 2000.0
+    jitter_frac: float = 0.05
+    jitter_tau_s: float = 0.1
+    urdf: str | None = None
+
+    def __post_init__(self):
+        _finite(self.speed_mm_s, "speed_mm_s", positive=True)
+        _finite(self.belt_width_mm, "belt_width_mm", positive=True)
+        _finite(self.belt_length_mm, "belt_length_mm", positive=True)
+        _finite(self.jitter_frac, "jitter_frac", low=0.0, high=0.5)
+        _finite(self.jitter_tau_s, "jitter_tau_s", positive=True)
+
+    def travel_mm(self, t_s, *, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Belt travel in [mm] since t = 0 at the ascending times ``t_s`` (K,) in [s].
+
+        Without ``rng`` the belt runs at exactly ``speed_mm_s``. With it the speed jitters:
+        ``v (1 + jitter_frac g(t))`` with ``g`` a unit Gauss-Markov process of correlation time
+        ``jitter_tau_s`` (stationary start), integrated step by step.
+        """
+        t = np.asarray(t_s, dtype=float).ravel()
+        if t.size == 0 or not np.isfinite(t).all() or t[0] < 0 or np.any(np.diff(t) < 0):
+            raise InputError("t_s must be finite, >= 0 and ascending")
+        if rng is None or self.jitter_frac == 0:
+            return self.speed_mm_s * t
+        dt = np.diff(t, prepend=0.0)
+        a = np.exp(-dt / self.jitter_tau_s)
+        w = rng.standard_normal(len(t))
+        g = np.empty(len(t))
+        g_prev = rng.standard_normal()
+        for k in range(len(t)):  # Gauss-Markov: cheap, K ~ 1e3
+            g_prev = a[k] * g_prev + math.sqrt(1.0 - a[k] * a[k]) * w[k]
+            g[k] = g_prev
+        v = self.speed_mm_s * np.clip(1.0 + self.jitter_frac * g, 0.0, None)
+        return np.cumsum(v * dt)
+
+
+@dataclass(frozen=True)
+class SolePose:
+    """Where a sole sits on the belt: sole frame -> belt frame, a planar pose.
+
+    Attributes:
+        x_mm, y_mm: position of the sole frame's origin in the belt frame in [mm].
+        yaw_deg: rotation about +z in [deg] (0: toe pointing downstream, +x).
+    """
+
+    x_mm: float = 0.0
+    y_mm: float = 0.0
+    yaw_deg: float = 0.0
+
+    def __post_init__(self):
+        for name in ("x_mm", "y_mm", "yaw_deg"):
+            _finite(getattr(self, name), name)
+
+    @classmethod
+    def random(cls, rng: np.random.Generator, *, max_x_mm: float = 20.0, max_y_mm: float = 30.0,
+               max_yaw_deg: float = 30.0) -> SolePose:
+        """A pose drawn uniformly within +-max_x_mm, +-max_y_mm and +-max_yaw_deg."""
+        if not isinstance(rng, np.random.Generator):
+            raise InputError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        x, y, yaw = rng.uniform(-1.0, 1.0, 3) * [max_x_mm, max_y_mm, max_yaw_deg]
+        return cls(float(x), float(y), float(yaw))
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """(3, 3) rotation sole -> belt."""
+        c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    @property
+    def quaternion_xyzw(self) -> tuple[float, float, float, float]:
+        """The yaw as a quaternion (x, y, z, w)."""
+        h = math.radians(self.yaw_deg) / 2.0
+        return (0.0, 0.0, math.sin(h), math.cos(h))
+
+    @property
+    def translation_mm(self) -> np.ndarray:
+        """(3,) the sole frame's origin in the belt frame in [mm]."""
+        return np.array([self.x_mm, self.y_mm, 0.0])
+
+    def to_belt(self, points_sole: np.ndarray) -> np.ndarray:
+        """(N, 3) points in the sole frame -> belt frame, mm."""
+        return self._apply(points_sole, 1.0, self.translation_mm, after=True)
+
+    def to_sole(self, points_belt: np.ndarray) -> np.ndarray:
+        """(N, 3) points in the belt frame -> sole frame, mm."""
+        return self._apply(points_belt, -1.0, -self.translation_mm, after=False)
+
+    def _apply(self, points, sign, shift, *, after):
+        # Written out rather than ``p @ R.T``: a threaded BLAS call for a 3x3 is slower and
+        # erratic on a loaded machine.
+        p = np.asarray(points, dtype=float)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise InputError(f"Expected points of shape (N, 3), got {p.shape}")
+        if not after:
+            p = p + shift
+        c, s = math.cos(math.radians(self.yaw_deg)), sign * math.sin(math.radians(self.yaw_deg))
+        out = np.empty_like(p)
+        out[:, 0] = c * p[:, 0] - s * p[:, 1]
+        out[:, 1] = s * p[:, 0] + c * p[:, 1]
+        out[:, 2] = p[:, 2]
+        if after:
+            out += shift
+        return out
+
+
+class Conveyor:
+    """The belt loaded into a :class:`~cell.world.World`, its encoder and the soles it carries.
+
+    Args:
+        world: the PyBullet world to load the belt into (the caller owns and closes it).
+        config: belt settings; the belt box in the URDF must match its width and length.
+
+    Attributes:
+        body: the belt's PyBullet body id.
+        belt_lo, belt_hi: (3,) corners of the belt's collision box, world frame, mm (top z = 0).
+
+    Raises:
+        InputError: the URDF is missing, or its belt does not match ``config``.
+    """
+
+    def __init__(self, world: World, config: ConveyorConfig = ConveyorConfig()):
+        if not isinstance(world, World):
+            raise InputError(f"world must be a cell.world.World, got {type(world).__name__}")
+        if not isinstance(config, ConveyorConfig):
+            raise InputError(f"config must be a ConveyorConfig, got {type(config).__name__}")
+        import pybullet as pb
+
+        self.world, self.config = world, config
+        path = Path(config.urdf) if config.urdf else URDF_PATH
+        self.body = world.load_urdf(path)
+        boxes = [s for s in pb.getCollisionShapeData(self.body, -1, physicsClientId=world.client)
+                 if s[2] == pb.GEOM_BOX]
+        if len(boxes) != 1:
+            raise InputError(f"{path}: the base link must have exactly one collision box (the "
+                             f"belt), found {len(boxes)}")
+        size, centre = to_mm(boxes[0][3]), to_mm(boxes[0][5])
+        if not np.allclose(boxes[0][6], (0, 0, 0, 1), atol=1e-9):
+            raise InputError(f"{path}: the belt box must not be rotated")
+        self.belt_lo, self.belt_hi = centre - size / 2, centre + size / 2  # world, mm
+        if abs(self.belt_hi[2]) > 1e-6:
+            raise InputError(f"{path}: the belt's top must be at z = 0, it is at "
+                             f"{self.belt_hi[2]:.3f} mm")
+        for name, want, got in (("belt_length_mm", config.belt_length_mm, size[0]),
+                                ("belt_width_mm", config.belt_width_mm, size[1])):
+            if abs(want - got) > 1e-6:
+                raise InputError(f"ConveyorConfig.{name} = {want} but the belt in {path} is "
+                                 f"{got:.1f} mm: edit the URDF or pass its path as urdf=")
+        self._encoder = 0.0
+        self._carried: dict[int, tuple[Sole, SolePose]] = {}
+
+    # -- encoder -----------------------------------------------------------------------------
+    @property
+    def encoder_mm(self) -> float:
+        """Belt travel since the start in [mm] (what the encoder reads)."""
+        return self._encoder
+
+    def move_to(self, encoder_mm: float) -> None:
+        """Set the belt travel to ``encoder_mm`` and move every carried sole with it."""
+        self._encoder = _finite(encoder_mm, "encoder_mm")
+        for body, (_, pose) in self._carried.items():
+            self.world.set_pose(body, pose.translation_mm + [self._encoder, 0.0, 0.0],
+                                pose.quaternion_xyzw)
+
+    def advance(self, dt_s: float) -> float:
+        """Run the belt for ``dt_s`` seconds at the set speed; returns the new encoder reading."""
+        dt = _finite(dt_s, "dt_s", low=0.0)
+        self.move_to(self._encoder + self.config.speed_mm_s * dt)
+        return self._encoder
+
+    # -- frames ------------------------------------------------------------------------------
+    def belt_to_world(self, points_belt: np.ndarray, encoder_mm: float | None = None) -> np.ndarray:
+        """(N, 3) belt-frame points -> world frame at ``encoder_mm`` (default: now), mm."""
+        e = self._encoder if encoder_mm is None else encoder_mm
+        return np.asarray(points_belt, dtype=float) + [e, 0.0, 0.0]
+
+    def world_to_belt(self, points_world: np.ndarray, encoder_mm: float | None = None) -> np.ndarray:
+        """(N, 3) world-frame points -> belt frame at ``encoder_mm`` (default: now), mm."""
+        e = self._encoder if encoder_mm is None else encoder_mm
+        return np.asarray(points_world, dtype=float) - [e, 0.0, 0.0]
+
+    # -- soles -------------------------------------------------------------------------------
+    def place(self, sole: Sole, pose: SolePose = SolePose()) -> int:
+        """Put a sole on the belt as a static PyBullet body; returns its body id.
+
+        Raises:
+            MeshError: the sole (at that pose) does not fit across the belt.
+        """
+        if not isinstance(sole, Sole):
+            raise InputError(f"sole must be a Sole, got {type(sole).__name__}")
+        if not isinstance(pose, SolePose):
+            raise InputError(f"pose must be a SolePose, got {type(pose).__name__}")
+        y = pose.to_belt(sole.vertices)[:, 1]
+        half = self.config.belt_width_mm / 2
+        if y.min() < -half or y.max() > half:
+            raise MeshError(f"sole at {pose} spans y = {y.min():.1f} .. {y.max():.1f} mm: larger "
+                            f"than the belt ({self.config.belt_width_mm:.0f} mm wide)", sole.source)
+        if sole.extent_mm[0] > self.config.belt_length_mm:
+            raise MeshError(f"sole is {sole.extent_mm[0]:.0f} mm long: longer than the belt",
+                            sole.source)
+        body = self.world.add_mesh(sole.vertices, sole.faces,
+                                   pose.translation_mm + [self._encoder, 0.0, 0.0],
+                                   pose.quaternion_xyzw)
+        self._carried[body] = (sole, pose)
+        logger.debug("sole body %d placed at %s (encoder %.1f mm)", body, pose, self._encoder)
+        return body
+
+    def remove(self, body: int) -> None:
+        """Take a carried sole off the belt (and out of the world)."""
+        self._check(body)
+        del self._carried[body]
+        self.world.remove(body)
+
+    @property
+    def carried(self) -> tuple[int, ...]:
+        """Body ids of the soles on the belt."""
+        return tuple(self._carried)
+
+    def sole(self, body: int) -> Sole:
+        """The Sole a carried body was made from."""
+        return self._check(body)[0]
+
+    def pose(self, body: int) -> SolePose:
+        """The belt-frame pose of a carried sole."""
+        return self._check(body)[1]
+
+    def _check(self, body):
+        if body not in self._carried:
+            raise InputError(f"body {body} is not a sole on this conveyor (carried: "
+                             f"{list(self._carried)})")
+        return self._carried[body]
