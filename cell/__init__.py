@@ -12,6 +12,15 @@ from .world import World  # first: it imports pybullet without the banner pybull
 from .conveyor import URDF_PATH as CONVEYOR_URDF
 from .conveyor import Conveyor, ConveyorConfig, SolePose
 from .dataset import DatasetResult, generate_dataset, read_manifest, rebuild_manifest, sample_seed
+from .dispenser import (
+    FLOW_MODES,
+    Deposit,
+    Dispenser,
+    DispenserTiming,
+    GlueConfig,
+    check_particle_budget,
+    expected_droplets,
+)
 from .errors import (
     CellError,
     InputError,
@@ -26,6 +35,14 @@ from .errors import (
     SimulationError,
 )
 from .planner import TIMING_LAWS, Trajectory, plan, plot_trajectory
+from .quality import (
+    BeadModel,
+    BeadReport,
+    measure_bead,
+    measure_deposit,
+    plot_bead_profile,
+    render_bead_top_view,
+)
 from .robot import (
     Arm,
     CellLayout,
@@ -92,6 +109,20 @@ __all__ = [
     "scan",
     "scan_body",
     "plot_scan",
+    # glue + bead
+    "GlueConfig",
+    "Dispenser",
+    "Deposit",
+    "DispenserTiming",
+    "check_particle_budget",
+    "expected_droplets",
+    "FLOW_MODES",
+    "BeadModel",
+    "BeadReport",
+    "measure_bead",
+    "measure_deposit",
+    "plot_bead_profile",
+    "render_bead_top_view",
     # dataset
     "generate_dataset",
     "DatasetResult",
