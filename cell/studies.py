@@ -1,9 +1,14 @@
-"""The paper's simulation results regenerated (§3, Tables 1-3, Fig. 6-14).
+"""The paper's results regenerated: its simulations (§3) and its experiments as studies (§4).
 
 :func:`paper_simulation` writes one folder: the Table 1 knots, paths / speeds / accelerations
 for beta = 0, 0.5, 1 on both tasks, the cubic-spline comparison with its overshoot, Table 2
 (planning time measured here beside the paper's MATLAB figures), Table 3 (the three limit
 cases beside what the paper reports), the figures, ``settings.json`` and ``summary.md``.
+
+:func:`study_points`, :func:`study_beta` and :func:`study_limits` run full cell cycles (scan,
+knots, plan, robot, glue, bead) over several sole sizes and seeds and report mean and spread:
+the number of knots (§4.2), beta with the paper's timing and with this project's timing laws
+and flow modes (§4.3), and Table 3's limit cases on the sole rim.
 """
 
 from __future__ import annotations
@@ -22,7 +27,8 @@ from .io import write_json, write_points_csv
 from .planner import plan
 
 __all__ = ["PAPER_TASKS", "PAPER_TABLE2_MS", "PAPER_TABLE3", "Table3Row", "table3",
-           "PaperResults", "paper_simulation"]
+           "PaperResults", "paper_simulation", "StudyResult", "study_points", "study_beta",
+           "study_limits"]
 
 logger = logging.getLogger(__name__)
 
@@ -277,3 +283,223 @@ def _write_summary(res: PaperResults, force: bool) -> None:
     lines += ["", "![table3](table3_cases.png)", ""]
     with atomic_path(res.out_dir / "summary.md", force) as tmp:
         tmp.write_text("\n".join(lines))
+
+
+# ---- the paper's experiments as studies on the simulated cell (§4) ------------------------------
+@dataclass(frozen=True)
+class StudyResult:
+    """A study's outputs.
+
+    Attributes:
+        name: ``points``, ``beta`` or ``limits``.
+        out_dir: its folder (``runs/`` holds one run folder per cycle).
+        rows: one dict per cycle (variant, size, seed and the measured numbers).
+        summary: one dict per variant: mean and std of every metric over sizes and seeds.
+    """
+
+    name: str
+    out_dir: Path
+    rows: list
+    summary: list
+
+
+_METRICS = ("cycle_time_s", "speed_cv", "width_mean_mm", "width_std_mm", "width_max_deviation_mm",
+            "offset_mean_mm", "coverage", "knot_error_max_mm", "path_max_diff_mm", "max_speed_mm_s",
+            "max_acceleration_mm_s2", "ik_slowdown")
+
+
+def _cycle_row(res, traj_csv: Path) -> dict:
+    """The study metrics of one cycle, from its result and files."""
+    import json
+
+    from .io import read_csv
+
+    stages = json.loads((res.out_dir / "summary.json").read_text())["stages"]
+    tr = read_csv(traj_csv)
+    speed = np.linalg.norm(np.column_stack([tr["vx_mm_s"], tr["vy_mm_s"], tr["vz_mm_s"]]), axis=1)
+    cruise = speed[(tr["t_s"] > 0.1 * tr["t_s"][-1]) & (tr["t_s"] < 0.9 * tr["t_s"][-1])]
+    h = res.summary
+    return {"cycle_time_s": h["cycle_time_s"], "speed_cv": float(cruise.std() / cruise.mean()),
+            "width_mean_mm": h["width_mean_mm"], "width_std_mm": h["width_std_mm"],
+            "width_max_deviation_mm": h["width_max_deviation_mm"],
+            "offset_mean_mm": h["offset_mean_mm"], "coverage": h["coverage"],
+            "knot_error_max_mm": h.get("knot_error_max_mm", float("nan")),
+            "max_speed_mm_s": stages["plan"]["max_speed_mm_s"],
+            "max_acceleration_mm_s2": stages["plan"]["max_acceleration_mm_s2"],
+            "ik_slowdown": stages["ik"]["slowdown"]}
+
+
+def _path_max_diff(a_csv: Path, b_csv: Path) -> float:
+    """Largest distance in mm from a planned path (trajectory CSV) to another one."""
+    from scipy.spatial import cKDTree
+
+    from .io import read_csv
+
+    def pts(p):
+        c = read_csv(p)
+        return np.column_stack([c["x_mm"], c["y_mm"], c["z_mm"]])
+
+    a, b = pts(a_csv), pts(b_csv)
+    return float(cKDTree(b).query(a)[0].max())
+
+
+def _run_study(name: str, out_dir, variants: dict, *, sizes, seeds, base, progress: bool,
+               force: bool, reference: str | None = None) -> StudyResult:
+    """Run every variant (a dict of RunSettings overrides) for every size and seed."""
+    from tqdm import tqdm
+
+    from .cellrun import RunSettings, run_cell
+
+    out = Path(out_dir)
+    if out.exists() and not force:
+        raise OutputExistsError(out)
+    out.mkdir(parents=True, exist_ok=True)
+    base = base or RunSettings()
+    write_json(out / "settings.json", {"study": name, "sizes": list(sizes), "seeds": list(seeds),
+                                       "variants": variants, "base": base.to_dict()}, force=force)
+    jobs = [(v, size, seed) for size in sizes for seed in seeds for v in variants]
+    rows = []
+    for v, size, seed in tqdm(jobs, desc=f"study {name}", disable=not progress):
+        kw = dict(variants[v])
+        glue = kw.pop("glue", {})
+        settings = RunSettings.from_dict({**base.to_dict(), "seed": seed,
+                                          "sole": {**base.to_dict()["sole"], "size_eu": size},
+                                          **kw, "glue": {**base.to_dict()["glue"], **glue}})
+        run_dir = out / "runs" / f"{v}_eu{size:g}_seed{seed}"
+        if run_dir.exists() and force:
+            import shutil
+
+            shutil.rmtree(run_dir)
+        res = run_cell(settings, run_dir)
+        rows.append({"variant": v, "size_eu": size, "seed": seed, "run": str(run_dir.relative_to(out)),
+                     **_cycle_row(res, run_dir / "trajectory.csv")})
+    if reference is not None:
+        for r in rows:
+            ref = out / "runs" / f"{reference}_eu{r['size_eu']:g}_seed{r['seed']}" / "trajectory.csv"
+            r["path_max_diff_mm"] = _path_max_diff(out / r["run"] / "trajectory.csv", ref)
+    summary = []
+    for v in variants:
+        sel = [r for r in rows if r["variant"] == v]
+        entry = {"variant": v, "cycles": len(sel)}
+        for m in _METRICS:
+            vals = np.array([r.get(m, np.nan) for r in sel], dtype=float)
+            if np.isfinite(vals).any():
+                entry[f"{m}_mean"] = float(np.nanmean(vals))
+                entry[f"{m}_std"] = float(np.nanstd(vals))
+        summary.append(entry)
+    _write_table(out / "cycles.csv", rows, force)
+    _write_table(out / "summary.csv", summary, force)
+    return StudyResult(name, out, rows, summary)
+
+
+def _write_table(path: Path, rows: list, force: bool) -> None:
+    from .io import atomic_path
+
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    with atomic_path(path, force) as tmp:
+        lines = [",".join(keys)]
+        for r in rows:
+            lines.append(",".join(f"{r[k]:.6g}" if isinstance(r.get(k), float) else str(r.get(k, ""))
+                                  for k in keys))
+        tmp.write_text("\n".join(lines) + "\n")
+
+
+def _markdown(res: StudyResult, title: str, intro: str, metrics: list, figures: list,
+              force: bool) -> None:
+    from .io import atomic_path
+
+    lines = [f"# Study: {title}", "", intro, "",
+             f"{len(res.rows)} cycles; mean ± std over sizes and seeds (`summary.csv`; every cycle "
+             "in `cycles.csv`, its run folder under `runs/`).", "",
+             "| variant | " + " | ".join(metrics) + " |", "| --- |" + " --- |" * len(metrics)]
+    for e in res.summary:
+        cells = [f"{e[m + '_mean']:.3g} ± {e[m + '_std']:.2g}" if m + "_mean" in e else "-"
+                 for m in metrics]
+        lines.append(f"| {e['variant']} | " + " | ".join(cells) + " |")
+    lines += [""] + [f"![{f}]({f})" for f in figures] + [""]
+    with atomic_path(res.out_dir / "summary.md", force) as tmp:
+        tmp.write_text("\n".join(lines))
+
+
+def _bar_figure(res: StudyResult, metrics: list, path: Path, force: bool) -> str:
+    from .plots import figure, save_figure
+
+    fig, ax = figure(1, len(metrics), figsize=(4.2 * len(metrics), 4))
+    ax = np.atleast_1d(ax)
+    names = [e["variant"] for e in res.summary]
+    for a, m in zip(ax, metrics, strict=True):
+        mean = [e.get(m + "_mean", np.nan) for e in res.summary]
+        std = [e.get(m + "_std", 0.0) for e in res.summary]
+        a.bar(range(len(names)), mean, yerr=std, capsize=3, color="tab:blue", alpha=0.8)
+        a.set_xticks(range(len(names)), names, rotation=35, ha="right", fontsize=8)
+        a.set_title(m, fontsize=10)
+    fig.suptitle(f"study {res.name}: mean ± std over sizes and seeds")
+    save_figure(fig, path, force=force)
+    return path.name
+
+
+def study_points(out_dir, *, sizes=(38, 44), seeds=(0, 1), counts=(169, 85, 43), base=None,
+                 progress: bool = True, force: bool = False) -> StudyResult:
+    """§4.2: plan through 169, 85 and 43 knots of the scanned rim; path differences to the
+    169-knot path (the paper: about 2 mm for 43, under 1 mm for 85), bead width and offset."""
+    variants = {f"n{n}": {"n_knots": n} for n in counts}
+    res = _run_study("points", out_dir, variants, sizes=sizes, seeds=seeds, base=base,
+                     progress=progress, force=force, reference=f"n{max(counts)}")
+    fig = _bar_figure(res, ["path_max_diff_mm", "width_std_mm", "offset_mean_mm"],
+                      res.out_dir / "points.png", force)
+    _markdown(res, "number of knots (§4.2)",
+              "The paper reports a maximum path difference of about 2 mm between 43 and 169 knots and "
+              "under 1 mm between 85 and 169, and little difference in the glue.",
+              ["path_max_diff_mm", "knot_error_max_mm", "width_mean_mm", "width_std_mm",
+               "offset_mean_mm", "coverage", "cycle_time_s"], [fig], force)
+    return res
+
+
+def study_beta(out_dir, *, sizes=(38, 44), seeds=(0, 1), betas=(0.0, 0.5, 1.0), n_knots=43,
+               laws=(("uniform-scale", "constant"), ("uniform-scale", "speed-synchronised"),
+                     ("constant-speed", "constant"), ("constant-speed", "speed-synchronised")),
+               base=None, progress: bool = True, force: bool = False) -> StudyResult:
+    """§4.3: beta = 0 / 0.5 / 1 with the paper's timing and flow, and with the timing laws and
+    flow mode this project adds: TCP speed uniformity and bead width deviation per variant."""
+    variants = {}
+    for timing, flow in laws:
+        for b in betas:
+            tag = ("paper" if (timing, flow) == ("uniform-scale", "constant") else
+                   f"{timing.split('-')[0]}-{'sync' if flow != 'constant' else 'const'}")
+            variants[f"{tag}_b{b:g}"] = {"beta": b, "n_knots": n_knots, "timing": timing,
+                                         "closed": "paper" if timing == "uniform-scale" else "periodic",
+                                         "glue": {"flow_mode": flow}}
+    res = _run_study("beta", out_dir, variants, sizes=sizes, seeds=seeds, base=base,
+                     progress=progress, force=force)
+    fig = _bar_figure(res, ["speed_cv", "width_std_mm", "width_max_deviation_mm"],
+                      res.out_dir / "beta.png", force)
+    _markdown(res, "knot-time exponent beta, timing laws and flow modes (§4.3)",
+              "The paper reports up to 4 mm width deviation at beta = 0 and an even bead at beta = 1 "
+              f"(its timing: uniform-scale, constant flow; {n_knots} knots). `speed_cv` is the "
+              "coefficient of variation of the planned TCP speed over the middle 80 % of the cycle.",
+              ["speed_cv", "width_mean_mm", "width_std_mm", "width_max_deviation_mm", "coverage",
+               "cycle_time_s"], [fig], force)
+    return res
+
+
+def study_limits(out_dir, *, sizes=(38, 44), seeds=(0, 1), base=None, progress: bool = True,
+                 force: bool = False) -> StudyResult:
+    """Table 3's three limit cases on the sole rim (beta = 0, uniform-scale), beside the
+    time-optimal law under the same limits: achieved maxima, cycle time, IK slow-down, bead."""
+    variants = {}
+    for i, (v, a, _) in enumerate(PAPER_TABLE3, start=1):
+        for timing in ("uniform-scale", "time-optimal"):
+            variants[f"case{i}_{timing.split('-')[0]}"] = {
+                "beta": 0.0, "timing": timing, "v_max_mm_s": v, "a_max_mm_s2": a,
+                "closed": "paper" if timing == "uniform-scale" else "periodic"}
+    res = _run_study("limits", out_dir, variants, sizes=sizes, seeds=seeds, base=base,
+                     progress=progress, force=force)
+    fig = _bar_figure(res, ["cycle_time_s", "max_speed_mm_s", "max_acceleration_mm_s2"],
+                      res.out_dir / "limits.png", force)
+    _markdown(res, "Table 3's limit cases on the sole rim",
+              "Cases: 1 = 1000 mm/s, 2000 mm/s²; 2 = 1000 mm/s, 3000 mm/s²; 3 = 300 mm/s, 3000 mm/s² "
+              "(beta = 0). `ik_slowdown` > 1: the arm's joint velocity limits forced a slower cycle "
+              "than planned.",
+              ["cycle_time_s", "max_speed_mm_s", "max_acceleration_mm_s2", "ik_slowdown",
+               "width_std_mm", "coverage"], [fig], force)
+    return res

@@ -1,0 +1,18 @@
+"""Study 'limits' of the paper's experiments on the simulated cell (see `solecell study --help`).
+
+Usage: python pipelines/study_limits.py [-o DIR] [--sizes 38 44] [--seeds 0 1] [--quick] [--force]
+"""
+
+from __future__ import annotations
+
+import sys
+
+from cell.cli import main as cli
+
+
+def main(argv: list[str] | None = None) -> int:
+    return cli(["study", "limits", *(sys.argv[1:] if argv is None else argv)])
+
+
+if __name__ == "__main__":
+    sys.exit(main())
