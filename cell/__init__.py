@@ -9,6 +9,7 @@ import logging
 # isort: off
 from .world import World  # first: it imports pybullet without the banner pybullet prints
 # isort: on
+from .cellrun import CellResult, RunSettings, dataset_sample, run_cell
 from .conveyor import URDF_PATH as CONVEYOR_URDF
 from .conveyor import Conveyor, ConveyorConfig, SolePose
 from .dataset import DatasetResult, generate_dataset, read_manifest, rebuild_manifest, sample_seed
@@ -34,6 +35,19 @@ from .errors import (
     ScanError,
     SimulationError,
 )
+from .knots import (
+    KNOT_COLUMNS,
+    PAPER_COUNTS,
+    KnotCountComparison,
+    Knots,
+    compare_knot_counts,
+    fewest_knots,
+    knots_from_cloud,
+    planned_loop,
+    plot_knots,
+    read_knots_csv,
+    resample_knots,
+)
 from .planner import TIMING_LAWS, Trajectory, plan, plot_trajectory
 from .quality import (
     BeadModel,
@@ -43,6 +57,7 @@ from .quality import (
     plot_bead_profile,
     render_bead_top_view,
 )
+from .rim import Rim, RimSettings, distance_to_loop, extract_rim, inset_rim
 from .robot import (
     Arm,
     CellLayout,
@@ -84,6 +99,23 @@ __all__ = [
     "SimulationError",
     # world
     "World",
+    # rim + knots
+    "Rim",
+    "RimSettings",
+    "extract_rim",
+    "inset_rim",
+    "distance_to_loop",
+    "Knots",
+    "KnotCountComparison",
+    "resample_knots",
+    "knots_from_cloud",
+    "fewest_knots",
+    "read_knots_csv",
+    "plot_knots",
+    "compare_knot_counts",
+    "planned_loop",
+    "PAPER_COUNTS",
+    "KNOT_COLUMNS",
     # planner
     "plan",
     "Trajectory",
@@ -123,6 +155,11 @@ __all__ = [
     "measure_deposit",
     "plot_bead_profile",
     "render_bead_top_view",
+    # the whole cell
+    "RunSettings",
+    "CellResult",
+    "run_cell",
+    "dataset_sample",
     # dataset
     "generate_dataset",
     "DatasetResult",

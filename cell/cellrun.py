@@ -54,6 +54,10 @@ class RunSettings:
         margin_mm: the glue path runs this far inside the rim, along the top surface.
         scanner, conveyor: the profiler and the belt.
         n_knots: knots taken from the scanned rim (the paper: 169, 85, 43).
+        knot_spacing: ``arc`` (equal arc length, this project's default) or ``scan-lines``
+            (equal belt travel: a profile scanner's raw rim points, one per scan line on each
+            side, sparse where the rim runs across the belt at heel and toe; the paper's knots
+            were such scanned points, and only uneven knots make beta matter).
         beta: knot-time exponent (0 uniform, 0.5 centripetal, 1 chordal).
         timing: ``uniform-scale`` (the paper), ``time-optimal`` or ``constant-speed``.
         closed: ``periodic`` (C1 loop, at rest at the seam) or ``paper`` (first knot repeated).
@@ -78,6 +82,7 @@ class RunSettings:
     scanner: ScannerConfig = field(default_factory=ScannerConfig)
     conveyor: ConveyorConfig = field(default_factory=ConveyorConfig)
     n_knots: int = 85
+    knot_spacing: str = "arc"
     beta: float = 1.0
     timing: str = "constant-speed"
     closed: str = "periodic"
@@ -99,6 +104,8 @@ class RunSettings:
             raise InputError(f"seed must be an integer >= 0, got {self.seed!r}")
         if not isinstance(self.n_knots, int) or self.n_knots < 4:
             raise InputError(f"n_knots must be an integer >= 4, got {self.n_knots!r}")
+        if self.knot_spacing not in ("arc", "scan-lines"):
+            raise InputError(f"knot_spacing must be 'arc' or 'scan-lines', got {self.knot_spacing!r}")
         if self.closed not in ("periodic", "paper"):
             raise InputError(f"closed must be 'periodic' or 'paper', got {self.closed!r}")
         for name in ("margin_mm", "standoff_mm"):
@@ -239,9 +246,9 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
     """
     from .conveyor import Conveyor
     from .dispenser import Dispenser
-    from .knots import knots_from_cloud
     from .planner import plan, plot_trajectory
     from .quality import measure_deposit, plot_bead_profile, render_bead_top_view
+    from .rim import RimSettings, extract_rim, inset_rim
     from .robot import check_reach, execute, load_station, offset_along_tool, solve_ik, tool_rotations
     from .scanner import scan_body
     from .world import World
@@ -276,12 +283,14 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
                 summary["scan"] = {"points": int(len(scan.points_belt)),
                                    "line_spacing_mm": float(scan.line_spacing_mm)}
             with stage("knots"):
-                knots = knots_from_cloud(scan.points_belt, n=settings.n_knots,
-                                         margin_mm=settings.margin_mm)
+                rim_s = RimSettings(noise_mm=min(settings.scanner.noise_mm, 2.0))
+                rim = extract_rim(scan.points_belt, rim_s)
+                loop = inset_rim(rim, scan.points_belt, settings.margin_mm, rim_s)  # glue path
+                knots = _knots(loop, settings.n_knots, settings.knot_spacing)
                 files["knots"] = knots.to_csv(out / "knots.csv")
                 for n in also_knots:
-                    files[f"knots_{n}"] = knots_from_cloud(
-                        scan.points_belt, n=n, margin_mm=settings.margin_mm).to_csv(out / f"knots_{n}.csv")
+                    files[f"knots_{n}"] = _knots(loop, n, settings.knot_spacing).to_csv(
+                        out / f"knots_{n}.csv")
                 err = _knot_error(knots.positions, pose.to_belt(sole.glue_path)) \
                     if sole.glue_path is not None else None
                 summary["knots"] = {"n": settings.n_knots, **(err or {})}
@@ -363,6 +372,21 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
     finally:
         stage.close()
     return CellResult(out, settings, _headline(summary), dict(stage.timings), files)
+
+
+def _knots(loop, n: int, spacing: str):
+    """Knots along the glue-path loop (belt frame): ``arc`` = equal arc length, ``scan-lines``
+    = equal belt travel (raw profile-scanner rim points)."""
+    from .knots import Knots, resample_knots
+
+    if spacing == "arc":
+        return resample_knots(loop, n)
+    dense = resample_knots(loop, len(loop.points))  # frames at every loop sample
+    p = dense.positions
+    travel = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(p[:, 0])))])
+    idx = np.unique(np.searchsorted(travel, np.arange(n) * (travel[-1] + abs(p[0, 0] - p[-1, 0])) / n))
+    idx = idx[idx < len(p)]
+    return Knots(p[idx], dense.tangents[idx], dense.normals[idx], dense.margin_mm)
 
 
 def _default_urdf():
@@ -457,7 +481,8 @@ def _write_report(out: Path, settings: RunSettings, headline: dict, summary: dic
         "random sole (from the seed)" if s.random_sole else f"EU {s.sole.size_eu:g} {s.sole.side}")
     lines = [
         "# SoleCell run", "",
-        f"{sole}; {s.n_knots} knots; beta = {s.beta:g}; timing {s.timing} ({s.closed}); "
+        f"{sole}; {s.n_knots} knots ({s.knot_spacing} spacing); beta = {s.beta:g}; "
+        f"timing {s.timing} ({s.closed}); "
         f"limits {s.v_max_mm_s:g} mm/s, {s.a_max_mm_s2:g} mm/s²; speed {s.speed_mm_s:g} mm/s; "
         f"glue {s.glue.flow_mode}, {s.glue.flow_mm3_s:g} mm³/s; seed {s.seed}.", "",
         "| headline | value |", "| --- | --- |"]

@@ -36,10 +36,13 @@ from __future__ import annotations
 import logging
 import math
 import os
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from .conveyor import Conveyor, ConveyorConfig, SolePose, _finite
 from .errors import InputError, LimitError, ScanError
@@ -52,7 +55,9 @@ logger = logging.getLogger(__name__)
 
 _CASTERS = ("open3d", "pybullet")
 _VIEW_TOL_MM = 0.05  # the camera ray stops this short of the point: no self-hit at the point
-_CHUNK_RAYS = 1 << 15
+_CHUNK_RAYS = 1 << 15  # laser rays per chunk of profiles sharing a draw of the noise
+_PIPELINE = True
+_CAST_CHUNKS = 4  # chunks cast at once (open3d's threads scale better on large batches)
 _CONVEYOR, _POSE = ConveyorConfig(), SolePose()  # frozen defaults
 
 
@@ -289,6 +294,90 @@ class _Open3dCaster:
         return occ.numpy().astype(bool)
 
 
+# -- per-chunk kernels (numba) ----------------------------------------------------------------------
+# They do what a column of numpy operations did, ray by ray and in the same floating-point order
+# (a seed gives the same cloud to the last bit); the random draws stay in numpy, between them.
+@njit(cache=True, nogil=True)
+def _laser_hits(t_hit, nrm, shift, seg_y, seg_z, unit_y, unit_z, h, b, b_n, cos_max, top,
+                box_lo, box_hi, hit, py, pz, ok, cand, cam):  # pragma: no cover (compiled)
+    """The laser hits of one chunk, their incidence test, and the camera rays worth casting.
+
+    Args: t_hit (m,) first-hit fraction along each laser ray (> 1 or inf: none); nrm (m, 3) its
+    normal; shift (rows,) the laser plane's x in the frozen world for each profile of the chunk;
+    seg_y, seg_z, unit_y, unit_z (n_rays,) the laser rays' segments and directions; h, b the
+    stand-off and baseline (mm); b_n the baseline in nrm's dtype; cos_max the incidence limit;
+    top the shadowers' top minus h; box_lo, box_hi (3,) the shadowers' box (mm, frozen world).
+    Writes, per hit in ray order: hit (ray index), py, pz (hit below the emitter, mm), ok (both
+    incidences pass); per camera ray that must be cast: cand (its hit) and cam (origin, segment).
+    Returns (hits, camera rays).
+    """
+    n_rays = len(seg_y)
+    nh = nc = 0
+    for r in range(len(t_hit)):
+        if not t_hit[r] <= 1.0:
+            continue
+        row = r // n_rays
+        i = r - row * n_rays
+        th = np.float64(t_hit[r])
+        y, z = th * seg_y[i], th * seg_z[i]
+        nx, ny, nz = nrm[r, 0], nrm[r, 1], nrm[r, 2]
+        dist = np.sqrt(b * b + y * y + z * z)
+        good = (abs(ny * unit_y[i] + nz * unit_z[i]) >= cos_max
+                and abs(nx * b_n + ny * y + nz * z) >= cos_max * dist)
+        hit[nh], py[nh], pz[nh], ok[nh] = r, y, z, good
+        # The camera ray leaves the box's height after the fraction f of its way up; before that
+        # it spans x in [wx - f b, wx] and y between y and (1 - f) y.
+        f = min(max((top - z) / -z, 0.0), 1.0)
+        wx, y_far = shift[row], (1.0 - f) * y
+        if (good and f > 0 and wx >= box_lo[0] and wx - f * b <= box_hi[0]
+                and max(y, y_far) >= box_lo[1] and min(y, y_far) <= box_hi[1]):
+            short = 1.0 - _VIEW_TOL_MM / dist  # stops just short of the point: no self-hit
+            cand[nc] = nh
+            cam[nc, 0], cam[nc, 1], cam[nc, 2] = wx - b, 0.0, h
+            cam[nc, 3], cam[nc, 4], cam[nc, 5] = b * short, y * short, z * short
+            nc += 1
+        nh += 1
+    return nh, nc
+
+
+@njit(cache=True, nogil=True)
+def _seen(ok, cand, occluded):  # pragma: no cover (compiled)
+    """(n,) int64 indices of the hits that pass, after the camera's shadows ``occluded``."""
+    for c in range(len(cand)):
+        if occluded[c]:
+            ok[cand[c]] = False
+    return np.flatnonzero(ok)
+
+
+@njit(cache=True, nogil=True)
+def _measure(j, noise, q_mm, hit, py, pz, hit_body, body, ks, enc, unit_y, unit_z, h, c, s, tx,
+             ty, belt, sole, prof, on, o):  # pragma: no cover (compiled)
+    """Write the measured hits ``j`` (hit indices) as points from row ``o`` on; returns the end.
+
+    noise (len(j),) or (0,): range noise along the laser ray (mm); q_mm height quantisation (0:
+    none); ks (rows,) profile index per row; enc (K,) stitching encoder per profile; (c, s, tx,
+    ty): belt -> sole frame as SolePose.to_sole (rotation by -yaw after the shift (tx, ty)).
+    Writes belt, sole (N, 3) points (mm), prof (N,) profile and on (N,) on the body.
+    """
+    n_rays = len(unit_y)
+    for p in range(len(j)):
+        a, w = j[p], o + p
+        r = hit[a]
+        row = r // n_rays
+        i = r - row * n_rays
+        y, z = py[a], h + pz[a]
+        if len(noise):
+            y, z = y + noise[p] * unit_y[i], z + noise[p] * unit_z[i]
+        if q_mm > 0:
+            z = np.rint(z / q_mm) * q_mm
+        x = -enc[ks[row]]  # stitch: the laser plane is belt x = -encoder
+        belt[w, 0], belt[w, 1], belt[w, 2] = x, y, z
+        x, y = x + tx, y + ty
+        sole[w, 0], sole[w, 1], sole[w, 2] = c * x - s * y, s * x + c * y, z
+        prof[w], on[w] = ks[row], hit_body[r] == body
+    return o + len(j)
+
+
 # -- scanning -------------------------------------------------------------------------------------
 def scan(sole: Sole, *, scanner: ScannerConfig = ScannerConfig(),
          conveyor: ConveyorConfig = _CONVEYOR, pose: SolePose = _POSE,
@@ -385,58 +474,64 @@ def scan_body(conveyor: Conveyor, body: int, *, scanner: ScannerConfig = Scanner
     unit_y, unit_z = seg_y / norm, seg_z / norm
     h_mm, b_mm = cfg.stand_off_mm, cfg.baseline_mm
     cos_max = math.cos(math.radians(cfg.max_incidence_deg))
-    per = max(1, _CHUNK_RAYS // cfg.n_rays)
-    laser = np.empty((per * cfg.n_rays, 6), np.float32)
+    per = max(1, _CHUNK_RAYS // cfg.n_rays)  # profiles per chunk: the draws come per chunk
+    batch = per * _CAST_CHUNKS                 # profiles cast at once
+    laser = np.empty((batch * cfg.n_rays, 6), np.float32)
     laser[:, 1:4] = (0.0, h_mm, 0.0)
-    laser[:, 4], laser[:, 5] = np.tile(seg_y, per), np.tile(seg_z, per)
-    out, rays_cast = [], 0
-    with tqdm(total=len(profiles), disable=not progress, unit="profile", desc="scan") as bar:
-        for s in range(0, len(profiles), per):
-            ks = profiles[s:s + per]
+    laser[:, 4], laser[:, 5] = np.tile(seg_y, batch), np.tile(seg_z, batch)
+    m_max = len(laser)
+    # Two sets of per-hit buffers: with a worker, batch b's points are written from one while
+    # batch b + 1 is cast and tested into the other.
+    bufs = [(np.empty(m_max, np.int64), np.empty(m_max), np.empty(m_max)) for _ in range(2)]
+    ok, cand, cam = np.empty(m_max, bool), np.empty(m_max, np.int64), np.empty((m_max, 6), np.float32)
+    cap = len(profiles) * cfg.n_rays  # at most one point per laser ray
+    points_belt, points_sole = np.empty((cap, 3)), np.empty((cap, 3))
+    k, on = np.empty(cap, np.int32), np.empty(cap, bool)
+    # Belt -> sole frame, exactly as SolePose.to_sole: shift by -translation, rotate by -yaw.
+    rot_c, rot_s = math.cos(math.radians(pose.yaw_deg)), -math.sin(math.radians(pose.yaw_deg))
+    top, no_noise = box_hi[2] - h_mm, np.empty(0)
+    n_pts = rays_cast = 0
+
+    def measure(j, hit, py, pz, hit_body, ks):
+        """Measurement errors and points of one batch, chunk by chunk (a seed gives one cloud:
+        the draws come in a fixed order)."""
+        nonlocal n_pts
+        for jc in np.split(j, np.searchsorted(hit[j], np.arange(per, len(ks), per) * cfg.n_rays)):
+            if cfg.dropout > 0:
+                jc = jc[rng.random(len(jc)) >= cfg.dropout]
+            noise = cfg.noise_mm * rng.standard_normal(len(jc)) if cfg.noise_mm > 0 else no_noise
+            n_pts = _measure(jc, noise, cfg.quantisation_mm, hit, py, pz, hit_body, body, ks, enc,
+                             unit_y, unit_z, h_mm, rot_c, rot_s, -pose.x_mm, -pose.y_mm,
+                             points_belt, points_sole, k, on, n_pts)
+
+    threads = cfg.threads or os.cpu_count() or 1
+    pending = []
+    with (ThreadPoolExecutor(1) if threads > 1 and _PIPELINE else nullcontext()) as worker, \
+            tqdm(total=len(profiles), disable=not progress, unit="profile", desc="scan") as bar:
+        for b, s in enumerate(range(0, len(profiles), batch)):
+            if len(pending) == 2:
+                pending.pop(0).result()  # its buffers are the ones to fill now
+            hit, py, pz = bufs[b % 2]
+            ks = profiles[s:s + batch]
             shift = e_ref - x_act[ks]                    # the laser plane in the frozen world
             m = len(ks) * cfg.n_rays
             laser[:m, 0] = np.repeat(shift, cfg.n_rays)
             t_hit, nrm, hit_body = caster.first_hits(laser[:m])
-            idx = np.flatnonzero(t_hit <= 1.0)
-            th = t_hit[idx].astype(float)
-            row, i = np.divmod(idx, cfg.n_rays)
-            py, pz = th * seg_y[i], th * seg_z[i]          # pz: below the emitter
-            nx, ny, nz = nrm[idx].T
-            dist = np.sqrt(b_mm * b_mm + py * py + pz * pz)
-            ok = np.abs(ny * unit_y[i] + nz * unit_z[i]) >= cos_max
-            ok &= np.abs(nx * b_mm + ny * py + nz * pz) >= cos_max * dist
-            # The camera ray leaves the box's height after the fraction f of its way up; before
-            # that it spans x in [shift - f b, shift] and y between py and (1 - f) py. Only rays
-            # whose low part meets the box are tested.
-            f = np.clip((box_hi[2] - h_mm - pz) / -pz, 0.0, 1.0)
-            wx, y_far = shift[row], (1.0 - f) * py
-            j = np.flatnonzero(ok & (f > 0) & (wx >= box_lo[0]) & (wx - f * b_mm <= box_hi[0])
-                               & (np.maximum(py, y_far) >= box_lo[1])
-                               & (np.minimum(py, y_far) <= box_hi[1]))
+            n_hit, n_cam = _laser_hits(t_hit, nrm, shift, seg_y, seg_z, unit_y, unit_z, h_mm, b_mm,
+                                       nrm.dtype.type(b_mm), cos_max, top, box_lo, box_hi, hit,
+                                       py, pz, ok, cand, cam)
             # The camera's ray to each hit stops just short of it: any hit on it is a shadow.
-            cam = np.empty((len(j), 6), np.float32)
-            cam[:, 0] = wx[j] - b_mm
-            cam[:, 1:3] = (0.0, h_mm)
-            short = 1.0 - _VIEW_TOL_MM / dist[j]
-            cam[:, 3], cam[:, 4], cam[:, 5] = b_mm * short, py[j] * short, pz[j] * short
-            ok[j[caster.occluded(cam)]] = False
-            j = np.flatnonzero(ok)
-            rays_cast += m + len(cam)
-            # Measurement errors (a seed gives one cloud: the draws come in a fixed order).
-            if cfg.dropout > 0:
-                j = j[rng.random(len(j)) >= cfg.dropout]
-            y, z, i, k = py[j], h_mm + pz[j], i[j], ks[row[j]]
-            if cfg.noise_mm > 0:
-                e = cfg.noise_mm * rng.standard_normal(len(j))
-                y, z = y + e * unit_y[i], z + e * unit_z[i]
-            if cfg.quantisation_mm > 0:
-                z = np.round(z / cfg.quantisation_mm) * cfg.quantisation_mm
-            # Stitch: the laser plane is belt x = -encoder.
-            q = np.column_stack([-enc[k], y, z])
-            out.append((q, pose.to_sole(q), k.astype(np.int32), hit_body[idx[j]] == body))
+            j = _seen(ok[:n_hit], cand[:n_cam], caster.occluded(cam[:n_cam]))
+            rays_cast += m + n_cam
+            if worker is None:
+                measure(j, hit, py, pz, hit_body, ks)
+            else:
+                pending.append(worker.submit(measure, j, hit, py, pz, hit_body, ks))
             bar.update(len(ks))
+        for f in pending:
+            f.result()
     conveyor.move_to(float(x_act[-1]))
-    points_belt, points_sole, k, on = (np.concatenate(c) for c in zip(*out, strict=True))
+    points_belt, points_sole, k, on = points_belt[:n_pts], points_sole[:n_pts], k[:n_pts], on[:n_pts]
     if not on.any():
         raise ScanError(f"the scan measured no point on the sole ({len(on)} belt points)")
     logger.info("scan: %d profiles, %d points (%d on the sole), %d rays cast", len(profiles),

@@ -22,10 +22,15 @@ a timing law of :mod:`cell.timing` turns it into seconds).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
+from numba import config as _numba_config
 from numba import njit, prange
+
+if "NUMBA_THREADING_LAYER" not in os.environ:  # an old TBB (open3d ships one) only warns: skip it
+    _numba_config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
 __all__ = ["CatmullRom", "knot_parameters", "real_roots_cubic", "eval_timed"]
 

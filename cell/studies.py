@@ -439,10 +439,11 @@ def _bar_figure(res: StudyResult, metrics: list, path: Path, force: bool) -> str
 
 
 def study_points(out_dir, *, sizes=(38, 44), seeds=(0, 1), counts=(169, 85, 43), base=None,
-                 progress: bool = True, force: bool = False) -> StudyResult:
-    """§4.2: plan through 169, 85 and 43 knots of the scanned rim; path differences to the
-    169-knot path (the paper: about 2 mm for 43, under 1 mm for 85), bead width and offset."""
-    variants = {f"n{n}": {"n_knots": n} for n in counts}
+                 spacing: str = "scan-lines", progress: bool = True, force: bool = False) -> StudyResult:
+    """§4.2: plan through 169, 85 and 43 knots of the scanned rim (spaced like raw scanner
+    points by default, as the paper's were); path differences to the 169-knot path (the paper:
+    about 2 mm for 43, under 1 mm for 85), bead width and offset."""
+    variants = {f"n{n}": {"n_knots": n, "knot_spacing": spacing} for n in counts}
     res = _run_study("points", out_dir, variants, sizes=sizes, seeds=seeds, base=base,
                      progress=progress, force=force, reference=f"n{max(counts)}")
     fig = _bar_figure(res, ["path_max_diff_mm", "width_std_mm", "offset_mean_mm"],
@@ -460,15 +461,24 @@ def study_beta(out_dir, *, sizes=(38, 44), seeds=(0, 1), betas=(0.0, 0.5, 1.0), 
                      ("constant-speed", "constant"), ("constant-speed", "speed-synchronised")),
                base=None, progress: bool = True, force: bool = False) -> StudyResult:
     """§4.3: beta = 0 / 0.5 / 1 with the paper's timing and flow, and with the timing laws and
-    flow mode this project adds: TCP speed uniformity and bead width deviation per variant."""
+    flow mode this project adds: TCP speed uniformity and bead width deviation per variant.
+
+    Knots are spaced like raw scanner points (``scan-lines``), as the paper's were: with evenly
+    spaced knots every beta gives the same trajectory (Table 1, task #1). A last variant shows
+    this project's whole answer: arc-length knots, constant speed, synchronised flow.
+    """
     variants = {}
     for timing, flow in laws:
         for b in betas:
             tag = ("paper" if (timing, flow) == ("uniform-scale", "constant") else
                    f"{timing.split('-')[0]}-{'sync' if flow != 'constant' else 'const'}")
             variants[f"{tag}_b{b:g}"] = {"beta": b, "n_knots": n_knots, "timing": timing,
+                                         "knot_spacing": "scan-lines",
                                          "closed": "paper" if timing == "uniform-scale" else "periodic",
                                          "glue": {"flow_mode": flow}}
+    variants["ours-arc_b1"] = {"beta": 1.0, "n_knots": n_knots, "timing": "constant-speed",
+                               "knot_spacing": "arc", "closed": "periodic",
+                               "glue": {"flow_mode": "speed-synchronised"}}
     res = _run_study("beta", out_dir, variants, sizes=sizes, seeds=seeds, base=base,
                      progress=progress, force=force)
     fig = _bar_figure(res, ["speed_cv", "width_std_mm", "width_max_deviation_mm"],
@@ -491,6 +501,7 @@ def study_limits(out_dir, *, sizes=(38, 44), seeds=(0, 1), base=None, progress: 
         for timing in ("uniform-scale", "time-optimal"):
             variants[f"case{i}_{timing.split('-')[0]}"] = {
                 "beta": 0.0, "timing": timing, "v_max_mm_s": v, "a_max_mm_s2": a,
+                "knot_spacing": "scan-lines",
                 "closed": "paper" if timing == "uniform-scale" else "periodic"}
     res = _run_study("limits", out_dir, variants, sizes=sizes, seeds=seeds, base=base,
                      progress=progress, force=force)

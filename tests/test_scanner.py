@@ -181,6 +181,32 @@ def test_deterministic_for_a_seed():
                                                                           a.points_belt)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_seeded_scan_gives_the_pinned_cloud(threads):
+    """Pinned from the numpy implementation before the compiled kernels: six chunks of draws in
+    two cast batches, every error source on. 1e-4 mm leaves room for open3d's float32 ray
+    distance (an ulp is 3e-5 mm at 400 mm); noise (50 um) or quantisation (10 um) are far above.
+    One flipped shadow or incidence test shifts every later draw: re-pin if the caster changes."""
+    cfg = ScannerConfig(spacing_mm=0.5, rate_hz=100.0, dropout=0.05, line_dropout=0.1,
+                        belt_jitter=True, threads=threads)
+    s = scan(make_sole(), scanner=cfg, pose=SolePose(4.0, -6.0, 20.0), rng=_rng(7))
+    assert (len(s.points_belt), int(s.on_sole.sum()), len(s.profile_encoder_mm),
+            s.rays_cast) == (152818, 38370, 292, 244975)
+    idx = [2899, 30150, 51933, 77287, 111374, 148208]
+    assert s.on_sole[idx].all()
+    np.testing.assert_allclose(s.points_belt[idx], [
+        [138.8241813, 26.8257653, 16.77], [84.8396415, 52.4391788, 11.56],
+        [45.9301080, 25.3502257, 10.0], [-0.6182762, -4.8456090, 12.35],
+        [-57.7759556, -62.5618024, 23.69], [-129.7612546, -37.3678887, 1.41]], rtol=0, atol=1e-4)
+    np.testing.assert_array_equal(s.profile[idx], [6, 59, 98, 145, 206, 283])
+    np.testing.assert_allclose(s.points_belt.mean(0), [2.2367467, 0.2430964, 3.8063651],
+                               rtol=0, atol=1e-6)
+    np.testing.assert_allclose(s.points_sole[s.on_sole].mean(0),
+                               [10.7001749, -3.1336075, 15.1598100], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(s.points_sole, s.pose.to_sole(s.points_belt))  # bit for bit
+    np.testing.assert_array_equal(s.points_belt[:, 0], -s.encoder_mm)
+
+
 def test_pybullet_and_open3d_casters_agree():
     sole = make_sole(SoleSpec(size_eu=38, cup_height_mm=2.0))
     pose = SolePose(5.0, -10.0, 20.0)

@@ -17,6 +17,9 @@ _OPTIONS = {
     "--noise": ("scanner.noise_mm", dict(type=nonnegative_float, metavar="MM",
                                          help="scanner depth noise sigma (default 0.05)")),
     "--n": ("n_knots", dict(type=positive_int, metavar="KNOTS", help="knots (default 85)")),
+    "--knot-spacing": ("knot_spacing", dict(choices=["arc", "scan-lines"],
+                                            help="knots at equal arc length (default) or equal "
+                                                 "belt travel, like raw scanner points")),
     "--beta": ("beta", dict(type=unit_float, help="knot-time exponent 0..1 (default 1)")),
     "--timing": ("timing", dict(choices=["uniform-scale", "time-optimal", "constant-speed"],
                                 help="timing law (default constant-speed)")),

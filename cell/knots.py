@@ -1,0 +1,397 @@
+"""Rim -> N knots with tool frames: what the planner moves through and the nozzle follows.
+
+The knots are the rim (or the glue path inside it) resampled at equal arc length: the first at
+the loop's start (its smallest x, the heel in the sole frame), counter-clockwise seen from +z,
+the loop not repeated (the planner closes it). The paper's counts are 169, 85 and 43 (§4.2);
+any n >= 4 works, or the fewest knots whose planned path stays within a tolerance of the rim.
+
+Each knot carries a tool frame: the unit tangent along the loop, the top surface's unit normal
+(made orthogonal to the tangent), and ``inward = normal x tangent``, the direction into the sole
+along its surface (left of travel on a counter-clockwise loop). Positions are in mm, in the
+frame of the cloud they came from.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, KnotError
+from .rim import Rim, RimSettings, check_cloud, distance_to_loop, extract_rim, inset_rim, resample_loop
+
+__all__ = [
+    "KNOT_COLUMNS",
+    "PAPER_COUNTS",
+    "Knots",
+    "KnotCountComparison",
+    "resample_knots",
+    "knots_from_cloud",
+    "fewest_knots",
+    "planned_loop",
+    "read_knots_csv",
+    "plot_knots",
+    "compare_knot_counts",
+]
+
+logger = logging.getLogger(__name__)
+
+KNOT_COLUMNS = ("x_mm", "y_mm", "z_mm", "tx", "ty", "tz", "nx", "ny", "nz")
+"""Header of a knots CSV: position in mm, unit tangent, unit surface normal."""
+
+PAPER_COUNTS = (169, 85, 43)
+"""The paper's knot counts (§4.2)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Knots:
+    """Knots on a closed loop with a tool frame each.
+
+    Attributes:
+        positions: (n, 3) knots in mm (loop not repeated, counter-clockwise from +z).
+        tangents: (n, 3) unit tangents along the loop.
+        normals: (n, 3) unit top-surface normals, orthogonal to the tangents.
+        margin_mm: how far inside the rim they lie, along the top surface.
+    """
+
+    positions: np.ndarray
+    tangents: np.ndarray
+    normals: np.ndarray
+    margin_mm: float = 0.0
+
+    def __post_init__(self):
+        arrays = {}
+        for name in ("positions", "tangents", "normals"):
+            a = np.array(getattr(self, name), dtype=float)
+            if a.ndim != 2 or a.shape[1] != 3:
+                raise KnotError(f"Knots.{name} must have shape (n, 3), got {a.shape}")
+            bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
+            if len(bad):
+                raise KnotError(f"Knots.{name}[{bad[0]}] is not finite", int(bad[0]))
+            arrays[name] = a
+        n = len(arrays["positions"])
+        if n < 4 or any(len(a) != n for a in arrays.values()):
+            raise KnotError(f"need n >= 4 knots with one tangent and normal each, got "
+                            f"{[len(a) for a in arrays.values()]}")
+        for name in ("tangents", "normals"):
+            norm = np.linalg.norm(arrays[name], axis=1)
+            bad = np.flatnonzero(np.abs(norm - 1) > 1e-3)
+            if len(bad):
+                raise KnotError(f"Knots.{name}[{bad[0]}] is not a unit vector (length "
+                                f"{norm[bad[0]]:.4g})", int(bad[0]))
+            arrays[name] /= norm[:, None]
+        dots = np.abs(np.einsum("ij,ij->i", arrays["tangents"], arrays["normals"]))
+        if dots.max() > 1e-3:
+            i = int(np.argmax(dots))
+            raise KnotError(f"knot {i}: tangent and normal are not orthogonal (cos {dots[i]:.3g})", i)
+        for name, a in arrays.items():
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    @property
+    def n(self) -> int:
+        """Number of knots."""
+        return len(self.positions)
+
+    @property
+    def inward(self) -> np.ndarray:
+        """(n, 3) unit vectors into the sole along its surface: normal x tangent."""
+        return np.cross(self.normals, self.tangents)
+
+    @property
+    def spacing_mm(self) -> np.ndarray:
+        """(n,) distance from each knot to the next, the closing one included, mm."""
+        return np.linalg.norm(np.roll(self.positions, -1, axis=0) - self.positions, axis=1)
+
+    @property
+    def spacing_cv(self) -> float:
+        """Coefficient of variation of :attr:`spacing_mm` (0 for perfectly even knots)."""
+        s = self.spacing_mm
+        return float(s.std() / s.mean())
+
+    def to_csv(self, path: str | os.PathLike, *, force: bool = False) -> Path:
+        """Write ``x_mm,y_mm,z_mm,tx,ty,tz,nx,ny,nz``, one row per knot (never over a file
+        unless ``force``)."""
+        from .io import write_csv
+
+        return write_csv(path, KNOT_COLUMNS, np.hstack([self.positions, self.tangents,
+                                                        self.normals]), force=force, fmt="%.6f")
+
+
+def read_knots_csv(path: str | os.PathLike) -> Knots:
+    """Read a knots CSV written by :meth:`Knots.to_csv`.
+
+    A file with only ``x_mm,y_mm,z_mm`` gets frames from the loop itself (tangents by central
+    differences, normals +z made orthogonal to them).
+
+    Raises:
+        InputError: missing file, missing columns, non-numeric rows.
+        KnotError: fewer than 4 knots, non-unit or non-orthogonal frame vectors.
+    """
+    from .io import read_csv
+
+    cols = read_csv(path, KNOT_COLUMNS[:3])
+    pos = np.column_stack([cols[c] for c in KNOT_COLUMNS[:3]])
+    if all(c in cols for c in KNOT_COLUMNS[3:]):
+        tan = np.column_stack([cols[c] for c in KNOT_COLUMNS[3:6]])
+        nrm = np.column_stack([cols[c] for c in KNOT_COLUMNS[6:]])
+    else:
+        if len(pos) < 4:
+            raise KnotError(f"{path}: need at least 4 knots, got {len(pos)}")
+        tan, nrm = _frames(pos, np.tile([0.0, 0.0, 1.0], (len(pos), 1)))
+    try:
+        return Knots(pos, tan, nrm)
+    except KnotError as exc:
+        raise KnotError(f"{path}: {exc}", exc.index) from None
+
+
+def _frames(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit tangents of a closed loop and the normals made orthogonal to them (Gram-Schmidt)."""
+    t = np.roll(points, -1, axis=0) - np.roll(points, 1, axis=0)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    n = normals - np.einsum("ij,ij->i", normals, t)[:, None] * t
+    return t, n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def _check_count(n, available: int) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 4:
+        raise InputError(f"the number of knots must be an integer >= 4, got {n!r}")
+    if n > available:
+        raise InputError(f"{n} knots asked for, but the loop has only {available} points to "
+                         "take them from")
+    return int(n)
+
+
+def resample_knots(rim: Rim, n: int | None = 85, *, tolerance_mm: float | None = None,
+                   beta: float = 1.0) -> Knots:
+    """Take knots at equal arc length along a rim (or glue path), starting at its first point.
+
+    Args:
+        rim: the loop (:func:`cell.rim.extract_rim` / :func:`cell.rim.inset_rim`).
+        n: number of knots, >= 4 (the paper: 169, 85, 43). Ignored with ``tolerance_mm``.
+        tolerance_mm: instead of ``n``: the fewest knots whose planned path
+            (:func:`planned_loop`) stays within this distance of the loop, mm.
+        beta: knot-time exponent the planner will use (only with ``tolerance_mm``).
+
+    Returns:
+        The knots, frames from the loop's tangents and surface normals.
+
+    Raises:
+        InputError: n < 4, more knots than the loop has points, bad tolerance.
+    """
+    if not isinstance(rim, Rim):
+        raise InputError(f"rim must be a Rim, got {type(rim).__name__}")
+    if tolerance_mm is not None:
+        n = fewest_knots(rim, tolerance_mm, beta=beta)
+    n = _check_count(n, len(rim.points))
+    # the loop's own tangents and normals, interpolated to the knots with the positions
+    tan, nrm = _frames(rim.points, rim.normals)
+    s = resample_loop(np.column_stack([rim.points, tan, nrm]), n)
+    tan, nrm = s[:, 3:6] / np.linalg.norm(s[:, 3:6], axis=1, keepdims=True), s[:, 6:9]
+    nrm = nrm - np.einsum("ij,ij->i", nrm, tan)[:, None] * tan
+    return Knots(s[:, :3], tan, nrm / np.linalg.norm(nrm, axis=1, keepdims=True), rim.margin_mm)
+
+
+def knots_from_cloud(points, n: int | None = 85, *, margin_mm: float = 0.0,
+                     tolerance_mm: float | None = None, beta: float = 1.0,
+                     settings: RimSettings | None = None) -> Knots:
+    """Scanned cloud -> rim -> glue path (``margin_mm`` inside) -> knots.
+
+    Args:
+        points: (N, 3) cloud in mm, z up, belt points included or not.
+        n: number of knots (see :func:`resample_knots`).
+        margin_mm: glue path distance inside the rim along the top surface, 0..20 mm.
+        tolerance_mm: fewest knots within this tolerance instead of ``n``.
+        beta: knot-time exponent the planner will use (for ``tolerance_mm``).
+        settings: rim extraction settings.
+
+    Raises:
+        InputError: bad points or counts (also: fewer points in the cloud than knots asked for).
+        ScanError: empty cloud, no sole, two soles.
+        RimError: the rim cannot be closed (``gap_at`` locates the gap).
+    """
+    pts = check_cloud(points)
+    if n is not None and tolerance_mm is None and not isinstance(n, bool) \
+            and isinstance(n, (int, np.integer)) and len(pts) < n:
+        raise InputError(f"the cloud has {len(pts)} points, fewer than the {n} knots asked for")
+    rim = extract_rim(pts, settings)
+    loop = inset_rim(rim, pts, margin_mm, settings)
+    return resample_knots(loop, n, tolerance_mm=tolerance_mm, beta=beta)
+
+
+# -- planned paths -----------------------------------------------------------------------------
+def planned_loop(positions: np.ndarray, *, beta: float = 1.0, closed: str = "periodic",
+                 samples: int = 20000) -> np.ndarray:
+    """The path :func:`cell.planner.plan` makes through closed-loop knots, densely sampled.
+
+    Args:
+        positions: (n, 3) knots in mm, loop not repeated.
+        beta: knot-time exponent.
+        closed: ``"periodic"`` (a C1 loop) or ``"paper"`` (the paper's way: the first knot
+            repeated at the end, rest to rest, with the paper's uniform-scale timing).
+        samples: points along the path.
+
+    Returns:
+        (samples, 3) points along the path in mm (its end = its start).
+    """
+    from .planner import plan
+
+    if closed not in ("periodic", "paper"):
+        raise InputError(f"closed must be 'periodic' or 'paper', got {closed!r}")
+    # geometry does not depend on the limits or (for a given beta) on the timing law:
+    # constant speed samples the periodic loop evenly
+    traj = plan(positions, beta=beta, v_max=100.0, a_max=1000.0,
+                timing="constant-speed" if closed == "periodic" else "uniform-scale",
+                closed=True if closed == "periodic" else "paper")
+    return traj.sample(np.linspace(0.0, traj.duration, int(samples)))[0]
+
+
+def _hausdorff(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest distance in mm from a point of one closed polyline to the other one."""
+    return float(max(distance_to_loop(a, b).max(), distance_to_loop(b, a).max()))
+
+
+def fewest_knots(rim: Rim, tolerance_mm: float, *, beta: float = 1.0, closed: str = "periodic",
+                 n_min: int = 4, n_max: int | None = None) -> int:
+    """The fewest knots whose planned path stays within ``tolerance_mm`` of the loop.
+
+    The deviation (largest distance either way between the planned path and the loop) falls
+    with n, though not strictly: bisection finds the crossing, then the count is confirmed.
+
+    Raises:
+        InputError: tolerance not > 0, or not met even with ``n_max`` knots.
+    """
+    if not (isinstance(tolerance_mm, (int, float)) and np.isfinite(tolerance_mm)
+            and tolerance_mm > 0):
+        raise InputError(f"tolerance_mm must be a finite number > 0, got {tolerance_mm!r}")
+    n_max = n_max or min(len(rim.points), 2000)
+
+    def deviation(n: int) -> float:
+        k = resample_loop(rim.points, n)
+        return _hausdorff(planned_loop(k, beta=beta, closed=closed, samples=max(4000, 20 * n)),
+                          rim.points)
+
+    if deviation(n_max) > tolerance_mm:
+        raise InputError(f"even {n_max} knots leave the planned path more than {tolerance_mm:g} mm "
+                         "off the rim; choose a larger tolerance")
+    lo, hi = n_min - 1, n_max  # deviation(hi) <= tolerance; lo is assumed not to be
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if deviation(mid) <= tolerance_mm:
+            hi = mid
+        else:
+            lo = mid
+    logger.info("fewest knots within %.3g mm: %d", tolerance_mm, hi)
+    return hi
+
+
+# -- the paper's §4.2 comparison ----------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class KnotCountComparison:
+    """Paths planned through different knot counts of one rim, and how far apart they lie.
+
+    Attributes:
+        counts: the knot counts, the reference first.
+        beta: knot-time exponent of the plans.
+        closed: the planner's loop mode (``"paper"`` or ``"periodic"``).
+        knots: ``{n: Knots}``.
+        paths: ``{n: (M, 3) planned path}``, mm.
+        max_distance_mm: ``{n: largest distance between the n-knot and the reference path}``
+            (symmetric: the farther of the two directed maxima), the paper's "maximum positional
+            difference"; 0 for the reference.
+        mean_distance_mm: ``{n: mean distance from the n-knot path to the reference path}``.
+        rim_max_mm: ``{n: largest distance between the planned path and the rim}``.
+        spacing_cv: ``{n: coefficient of variation of the knot spacing}``.
+    """
+
+    counts: tuple
+    beta: float
+    closed: str
+    knots: dict
+    paths: dict
+    max_distance_mm: dict
+    mean_distance_mm: dict
+    rim_max_mm: dict
+    spacing_cv: dict
+
+    def rows(self) -> list[dict]:
+        """One dict per count, ready for a CSV table."""
+        return [{"n_knots": n, "reference": self.counts[0],
+                 "max_distance_mm": self.max_distance_mm[n],
+                 "mean_distance_mm": self.mean_distance_mm[n],
+                 "rim_max_mm": self.rim_max_mm[n], "spacing_cv": self.spacing_cv[n],
+                 "beta": self.beta, "closed": self.closed} for n in self.counts]
+
+
+def compare_knot_counts(rim: Rim, counts=PAPER_COUNTS, *, beta: float = 1.0,
+                        closed: str = "paper", samples: int = 20000) -> KnotCountComparison:
+    """The paper's §4.2 / Fig. 20: plan through n knots of one rim for each n, compare paths.
+
+    Args:
+        rim: the scanned rim (or glue path).
+        counts: knot counts; the first is the reference (the paper: 169, 85, 43).
+        beta: knot-time exponent (the paper glues with beta = 1, chordal).
+        closed: ``"paper"`` (the paper's loop: first knot repeated, rest to rest) or
+            ``"periodic"``.
+        samples: points per planned path.
+
+    Returns:
+        The frozen comparison (the paper: about 2 mm for 43 vs 169, under 1 mm for 85 vs 169).
+    """
+    counts = tuple(_check_count(n, len(rim.points)) for n in counts)
+    if len(counts) < 2:
+        raise InputError(f"compare at least two knot counts, got {counts}")
+    knots = {n: resample_knots(rim, n) for n in counts}
+    paths = {n: planned_loop(k.positions, beta=beta, closed=closed, samples=samples)
+             for n, k in knots.items()}
+    ref = paths[counts[0]]
+    max_d = {n: _hausdorff(p, ref) if n != counts[0] else 0.0 for n, p in paths.items()}
+    mean_d = {n: float(distance_to_loop(p, ref).mean()) for n, p in paths.items()}
+    rim_max = {n: _hausdorff(p, rim.points) for n, p in paths.items()}
+    return KnotCountComparison(counts, float(beta), closed, knots, paths, max_d, mean_d, rim_max,
+                               {n: k.spacing_cv for n, k in knots.items()})
+
+
+# -- figure ----------------------------------------------------------------------------------------
+def plot_knots(knots: Knots, path: str | os.PathLike, *, cloud: np.ndarray | None = None,
+               truth: np.ndarray | None = None, force: bool = False) -> Path:
+    """PNG: the cloud from above (coloured by height), the knots numbered, start and direction.
+
+    Every knot is numbered up to 60 knots, every 5th beyond. ``truth`` (M, 3) draws a
+    reference loop (e.g. the true glue path) too.
+    """
+    from .plots import figure, save_figure
+
+    fig, ax = figure(figsize=(11, 5.5))
+    lo = knots.positions[:, :2].min(axis=0) - 15
+    hi = knots.positions[:, :2].max(axis=0) + 15
+    if cloud is not None and len(cloud):
+        c = np.asarray(cloud, dtype=float)
+        c = c[((c[:, :2] > lo) & (c[:, :2] < hi)).all(axis=1)]
+        # one point per 0.7 mm cell: an even, deterministic thinning for the scatter
+        _, first = np.unique(np.floor(c[:, :2] / 0.7).astype(np.int64), axis=0, return_index=True)
+        c = c[np.sort(first)]
+        sc = ax.scatter(c[:, 0], c[:, 1], c=c[:, 2], s=0.4, cmap="viridis", linewidths=0)
+        fig.colorbar(sc, ax=ax, label="z [mm]", shrink=0.8)
+    if truth is not None:
+        t = np.vstack([truth, truth[:1]])
+        ax.plot(t[:, 0], t[:, 1], "k-", lw=0.8, label="reference")
+    p = np.vstack([knots.positions, knots.positions[:1]])
+    ax.plot(p[:, 0], p[:, 1], "r.-", lw=0.6, ms=5, label=f"{knots.n} knots")
+    step = 1 if knots.n <= 60 else 5
+    for i in range(0, knots.n, step):
+        ax.annotate(str(i), knots.positions[i, :2], xytext=3 * knots.inward[i, :2],
+                    textcoords="offset points", fontsize=6, color="darkred", ha="center",
+                    va="center")
+    ax.plot(*knots.positions[0, :2], "ko", ms=7, mfc="none", label="knot 0 (start)")
+    ax.quiver(*knots.positions[0, :2], *knots.tangents[0, :2], color="k", scale=25,
+              width=0.004)
+    ax.set_aspect("equal")
+    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), xlabel="x [mm]", ylabel="y [mm]",
+           title=f"{knots.n} knots, counter-clockwise from knot 0"
+                 + ("" if step == 1 else f" (every {step}th numbered)"))
+    ax.legend(loc="upper right", fontsize=8)
+    return save_figure(fig, path, force=force)

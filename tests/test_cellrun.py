@@ -1,0 +1,120 @@
+"""The whole cell end to end (real PyBullet in DIRECT mode), settings round trip, failures."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cell import CellError, InputError, OutputExistsError
+from cell.cellrun import RunSettings, run_cell
+from cell.cli import main
+from cell.robot import CellLayout
+from cell.scanner import ScannerConfig
+
+# a coarser scan than the default keeps the cycle short; everything else is the default cell
+QUICK = RunSettings(scanner=ScannerConfig(spacing_mm=0.5, rate_hz=250.0))
+RUN_FILES = ("settings.json", "sole.stl", "rim.csv", "glue_path.csv", "cloud.ply", "cloud.json",
+             "knots.csv", "trajectory.csv", "joints.csv", "tracking.csv", "bead.json",
+             "summary.json", "report.md", "sole_knots.png", "trajectory.png", "bead_top.png",
+             "bead_profile.png")
+
+
+def test_settings_round_trip(tmp_path):
+    s = RunSettings(seed=7, n_knots=43, beta=0.5, timing="uniform-scale", closed="paper",
+                    scanner=ScannerConfig(noise_mm=0.02), layout=CellLayout(station_x_mm=810.0))
+    assert RunSettings.from_dict(json.loads(json.dumps(s.to_dict()))) == s
+    (tmp_path / "s.json").write_text(json.dumps({"settings": s.to_dict()}))
+    assert RunSettings.from_json(tmp_path / "s.json") == s
+
+
+@pytest.mark.parametrize("patch, message", [
+    ({"n_knot": 3}, "unknown setting.*n_knot"),
+    ({"scanner": {"noise": 1}}, r"settings.scanner: unknown setting\(s\) noise"),
+    ({"n_knots": 2}, "n_knots must be an integer >= 4"),
+    ({"closed": "yes"}, "closed must be 'periodic' or 'paper'"),
+    ({"seed": -1}, "seed must be an integer >= 0"),
+])
+def test_bad_settings(patch, message):
+    with pytest.raises(InputError, match=message):
+        RunSettings.from_dict({**RunSettings().to_dict(), **patch})
+
+
+@pytest.fixture(scope="module")
+def cycle(tmp_path_factory):
+    """One default cycle (coarse scan), shared by the tests that read its folder."""
+    out = tmp_path_factory.mktemp("cell") / "run"
+    return run_cell(QUICK, out)
+
+
+@pytest.mark.slow
+def test_cycle_writes_a_complete_run_folder(cycle):
+    out = cycle.out_dir
+    for name in RUN_FILES:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    bead = json.loads((out / "bead.json").read_text())
+    for key in ("coverage", "gaps_count", "longest_gap_mm", "glue_missed_fraction"):
+        assert key in bead
+    for key in ("width_mm", "offset_mm"):
+        assert set(bead[key]) >= {"mean", "std", "min", "max"}
+    report = (out / "report.md").read_text()
+    for png in ("sole_knots.png", "trajectory.png", "bead_top.png", "bead_profile.png"):
+        assert f"({png})" in report
+    h = cycle.summary
+    assert h["knots"] == 85
+    assert h["knot_error_max_mm"] < 1.0  # scanned knots vs the true glue path
+    assert h["coverage"] > 0.98 and h["gaps_count"] == 0
+    assert h["tracking_error_max_mm"] < 0.5
+    assert 2.0 < h["width_mean_mm"] < 6.0 and h["width_std_mm"] < 0.5
+    assert h["glue_missed_fraction"] < 0.01
+    assert abs(h["cycle_time_s"] - h["path_length_mm"] / 100.0) < 0.5  # cruising at 100 mm/s
+    knots = np.loadtxt(out / "knots.csv", delimiter=",", skiprows=1)
+    assert knots.shape == (85, 9)
+
+
+@pytest.mark.slow
+def test_config_round_trip_reproduces_the_run(cycle, tmp_path):
+    again = tmp_path / "again"
+    assert main(["run", "--config", str(cycle.out_dir / "settings.json"), "--out", str(again),
+                 "--no-progress"]) == 0
+    for name in ("knots.csv", "trajectory.csv", "joints.csv", "tracking.csv", "bead.json",
+                 "rim.csv", "glue_path.csv", "cloud.ply", "settings.json"):
+        assert (again / name).read_bytes() == (cycle.out_dir / name).read_bytes(), name
+
+
+def test_run_never_overwrites(tmp_path, capsys):
+    out = tmp_path / "taken"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep")
+    with pytest.raises(OutputExistsError):
+        run_cell(QUICK, out)
+    assert main(["run", "--out", str(out), "--no-progress"]) == 2
+    assert "exists already" in capsys.readouterr().err
+    assert (out / "mine.txt").read_text() == "keep" and len(list(out.iterdir())) == 1
+
+
+@pytest.mark.slow
+def test_a_failing_stage_is_named_and_keeps_earlier_files(tmp_path):
+    # a station out of the arm's reach: the IK stage fails, the sole/scan/knots/plan files stay
+    far = RunSettings.from_dict({**QUICK.to_dict(), "layout": {**QUICK.to_dict()["layout"],
+                                                               "station_x_mm": 1700.0}})
+    out = tmp_path / "far"
+    with pytest.raises(CellError, match="stage 'ik' failed: .*out of reach"):
+        run_cell(far, out)
+    for name in ("settings.json", "sole.stl", "cloud.ply", "knots.csv", "trajectory.csv"):
+        assert (out / name).is_file()
+    assert not (out / "bead.json").exists()
+
+
+@pytest.mark.slow
+def test_cli_run_with_options_prints_a_summary(tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert main(["run", "--out", str(out), "--size", "38", "--side", "right", "--n", "43",
+                 "--beta", "0.5", "--timing", "time-optimal", "--speed", "80", "--v-max", "150",
+                 "--flow-mode", "constant", "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "coverage" in text and "report:" in text
+    s = RunSettings.from_json(out / "settings.json")
+    assert (s.sole.size_eu, s.sole.side, s.n_knots, s.beta, s.timing, s.glue.flow_mode) == \
+        (38.0, "right", 43, 0.5, "time-optimal", "constant")
+    tr = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
+    assert np.linalg.norm(tr[:, 4:7], axis=1).max() <= 150 * (1 + 1e-9)
