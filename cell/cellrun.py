@@ -322,6 +322,8 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
                 tcp = offset_along_tool(pos, rot, settings.standoff_mm)
                 arm = load_station(world, settings.layout, settings.urdf or _default_urdf(),
                                    settings.tool_link)
+                for other in (body, belt.body):  # the arm is position-controlled: no contacts
+                    world.disable_collisions(arm.body, other)
                 check_reach(arm, k_world, what="knot")
                 jt = solve_ik(arm, tcp, rot, t_s=t)
                 files["joints"] = jt.to_csv(out / "joints.csv")
@@ -513,11 +515,12 @@ def dataset_sample(index: int, seed: int, work_dir: Path, *, n_knots: int = 85,
     """
     rng = np.random.default_rng(seed)
     noise = round(float(rng.uniform(0.02, 0.1)), 4)
+    # a 0.5 mm x 0.4 mm scan grid keeps a sample's cloud near 10 MB (the default grid: ~45 MB)
     settings = RunSettings(seed=int(seed), random_sole=True, random_pose=True, n_knots=n_knots,
-                           scanner=ScannerConfig(noise_mm=noise))
+                           scanner=ScannerConfig(noise_mm=noise, spacing_mm=0.5, rate_hz=250.0))
     res = run_cell(settings, Path(work_dir) / "run", write_timings=False,
                    also_knots=tuple(n for n in knot_sets if n != n_knots))
     sole = json.loads((Path(work_dir) / "run" / "summary.json").read_text())["stages"]["sole"]
-    return {"index": index, "size_eu": (sole["spec"] or {}).get("size_eu"),
+    return {"size_eu": (sole["spec"] or {}).get("size_eu"),
             "side": (sole["spec"] or {}).get("side"), "pose": sole["pose"], "noise_mm": noise,
             **res.summary, "timings_s": res.timings_s}

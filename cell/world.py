@@ -178,6 +178,17 @@ class World:
         return pb.createMultiBody(0.0, col, vis, to_m(position_mm).tolist(), list(orientation_xyzw),
                                   physicsClientId=self.client)
 
+    def disable_collisions(self, body_a: int, body_b: int) -> None:
+        """Let two bodies pass through each other: no contacts between any of their links.
+
+        Ray tests still see both. Used for the position-controlled arm against the sole and the
+        belt, whose contact pairs (a 61 k-triangle mesh) otherwise cost ~1 ms per physics step.
+        """
+        links = lambda b: range(-1, pb.getNumJoints(b, physicsClientId=self.client))  # noqa: E731
+        for la in links(body_a):
+            for lb in links(body_b):
+                pb.setCollisionFilterPair(body_a, body_b, la, lb, 0, physicsClientId=self.client)
+
     def remove(self, body: int) -> None:
         """Remove a body from the world."""
         pb.removeBody(body, physicsClientId=self.client)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import fcntl
-import importlib.util
 import json
 import os
 import re
@@ -305,10 +304,24 @@ def test_bad_arguments(tmp_path, kwargs, message):
     assert not (tmp_path / "ds").exists()
 
 
-@pytest.mark.skipif(importlib.util.find_spec("cell.cellrun") is not None, reason="cell.cellrun exists")
-def test_default_sample_fn_missing_is_explained(tmp_path):
-    with pytest.raises(InputError, match="cell.cellrun.dataset_sample cannot be imported"):
-        generate_dataset(2, tmp_path / "ds", seed=0)
+@pytest.mark.slow
+def test_real_cell_samples_are_deterministic_across_worker_counts(tmp_path):
+    """The default sample (a full random cell cycle) on 2 workers, and one sample remade alone
+    in this process: byte-identical files, and the manifest rows carry the headline numbers."""
+    two = generate_dataset(2, tmp_path / "two", seed=5, workers=2, progress=False)
+    assert (two.done, two.failed) == (2, 0)
+    rows = read_manifest(tmp_path / "two")
+    for r in rows:
+        assert r["status"] == "done" and r["coverage"] > 0.95 and r["knot_error_max_mm"] < 1.0
+        assert r["side"] in ("left", "right") and 35 <= r["size_eu"] <= 48
+    files = tree(tmp_path / "two")
+    for name in ("run/cloud.ply", "run/knots.csv", "run/knots_169.csv", "run/knots_43.csv",
+                 "run/trajectory.csv", "run/bead.json", "run/bead_top.png", "run/sole.stl"):
+        assert any(k.endswith(name) for k in files), name
+    one = generate_dataset(1, tmp_path / "one", seed=5, workers=1, progress=False)
+    assert one.done == 1
+    for k, v in tree(tmp_path / "one").items():
+        assert files[k] == v, k
 
 
 def test_ray_missing_says_what_to_install(tmp_path, monkeypatch):

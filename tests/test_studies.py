@@ -49,5 +49,8 @@ def test_limits_study(tmp_path):
     assert set(v) == {f"case{i}_{t}" for i in (1, 2, 3) for t in ("uniform", "time")}
     for i in (1, 2, 3):  # the time-optimal law is faster under the same limits
         assert v[f"case{i}_time"]["cycle_time_s_mean"] < v[f"case{i}_uniform"]["cycle_time_s_mean"]
-    assert v["case3_uniform"]["max_speed_mm_s_mean"] == pytest.approx(300.0, rel=1e-6)
+    for i, (vmax, amax) in enumerate([(1000, 2000), (1000, 3000), (300, 3000)], start=1):
+        e = v[f"case{i}_uniform"]  # the binding limit is reached, the other respected
+        ratio = max(e["max_speed_mm_s_mean"] / vmax, e["max_acceleration_mm_s2_mean"] / amax)
+        assert ratio == pytest.approx(1.0, rel=1e-6)
     assert np.isfinite(v["case1_uniform"]["ik_slowdown_mean"])
