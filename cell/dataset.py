@@ -66,7 +66,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CellError, InputError
-from .io import atomic_path
+from .io import atomic_path, json_default
 
 __all__ = [
     "BACKENDS",
@@ -345,19 +345,9 @@ def _check_kwargs(kwargs) -> dict:
     if not isinstance(kwargs, Mapping) or not all(isinstance(k, str) for k in kwargs):
         raise InputError(f"sample_kwargs must be a mapping with str keys, got {kwargs!r}")
     try:  # the JSON round trip is what is stored and compared on resume
-        return json.loads(json.dumps(dict(kwargs), allow_nan=False, default=_json_default))
+        return json.loads(json.dumps(dict(kwargs), allow_nan=False, default=json_default))
     except (TypeError, ValueError) as exc:
         raise InputError(f"sample_kwargs must be JSON-serialisable without NaN: {exc}") from None
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, os.PathLike):
-        return os.fspath(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def _width(n: int) -> int:
@@ -495,7 +485,7 @@ def _check_fields(fields) -> tuple[dict, dict | None]:
             raise InputError(f"sample_fn's timings_s must map stage names to seconds >= 0, got {timings!r}")
         timings = {k: float(v) for k, v in timings.items()}
     try:
-        fields = json.loads(json.dumps(fields, allow_nan=False, default=_json_default))
+        fields = json.loads(json.dumps(fields, allow_nan=False, default=json_default))
     except (TypeError, ValueError) as exc:
         raise InputError(f"sample_fn returned fields that are not JSON-serialisable without NaN: {exc}") \
             from None
@@ -542,7 +532,7 @@ def _appender(path: Path) -> Iterator[Callable[[dict], None]]:
                 f.write(b"\n")
 
         def write(row: dict) -> None:
-            f.write((json.dumps(row, default=_json_default) + "\n").encode())
+            f.write((json.dumps(row, default=json_default) + "\n").encode())
             f.flush()
 
         yield write

@@ -29,6 +29,7 @@ __all__ = [
     "write_csv",
     "write_points_csv",
     "write_json",
+    "json_default",
     "read_point_cloud",
     "write_point_cloud",
 ]
@@ -152,20 +153,21 @@ def write_points_csv(
     return write_csv(path, cols, data, force=force)
 
 
+def json_default(o):
+    """``json.dumps(default=...)``: numpy arrays and scalars, and paths, as plain JSON values."""
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, os.PathLike):
+        return os.fspath(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
 def write_json(path: str | os.PathLike, obj, *, force: bool = False) -> Path:
     """Write ``obj`` as indented JSON (numpy scalars and arrays converted), atomically."""
-
-    def default(o):
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, os.PathLike):
-            return os.fspath(o)
-        raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
     with atomic_path(path, force) as tmp:
-        tmp.write_text(json.dumps(obj, indent=2, default=default, sort_keys=False) + "\n")
+        tmp.write_text(json.dumps(obj, indent=2, default=json_default, sort_keys=False) + "\n")
     return Path(path)
 
 

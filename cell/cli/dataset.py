@@ -5,18 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._common import positive_int
-
-
-def _seed(text: str) -> int:
-    """argparse type: an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
-    return value
+from ._common import nonnegative_int, positive_int
 
 
 def _param(text: str) -> tuple[str, object]:
@@ -43,7 +32,7 @@ def add_parser(sub) -> None:
                    help="local worker processes (default) or Ray (pip install .[ray])")
     p.add_argument("--workers", type=positive_int,
                    help="worker processes (default: CPU count; with --ray-address: the cluster's CPUs)")
-    p.add_argument("--seed", type=_seed, default=0, help="dataset seed (default 0)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="dataset seed (default 0)")
     p.add_argument("--ray-address", metavar="ADDR",
                    help="address of a running Ray cluster (default: start a local instance)")
     p.add_argument("--sample-fn", metavar="MODULE.FUNCTION", default=None,

@@ -4,19 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._common import nonnegative_float, positive_float, unit_float
-
-
-def _knot_count(text: str) -> int:
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 4:
-        raise argparse.ArgumentTypeError(f"need at least 4 knots, got {text}")
-    return value
+from ._common import knot_count, nonnegative_float, positive_float, unit_float
 
 
 def add_parser(subparsers) -> None:
@@ -37,7 +25,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("-o", "--out", type=Path, required=True, metavar="KNOTS.csv",
                    help="knots CSV to write")
     count = p.add_mutually_exclusive_group()
-    count.add_argument("--n", type=_knot_count, default=85,
+    count.add_argument("--n", type=knot_count, default=85,
                        help="number of knots (default 85; the paper: 169, 85, 43)")
     count.add_argument("--tolerance", type=positive_float, metavar="MM",
                        help="instead of --n: the fewest knots whose planned path stays within "

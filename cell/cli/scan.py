@@ -2,20 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
-from ._common import nonnegative_float, positive_float, unit_float
-
-
-def _nonnegative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
-    return value
+from ._common import nonnegative_float, nonnegative_int, positive_float, unit_float
 
 
 def add_parser(subparsers) -> None:
@@ -55,7 +44,7 @@ def add_parser(subparsers) -> None:
                    help="stitch with nominal speed x time instead of the encoder")
     p.add_argument("--caster", choices=("open3d", "pybullet"), default="open3d",
                    help="ray caster (default open3d)")
-    p.add_argument("--threads", type=_nonnegative_int, default=0,
+    p.add_argument("--threads", type=nonnegative_int, default=0,
                    help="ray-casting threads, 0 = all cores")
     p.add_argument("--plot", action="store_true", help="also write CLOUD.png (top view)")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
