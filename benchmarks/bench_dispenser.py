@@ -1,39 +1,51 @@
-"""Benchmark of the glue dispenser: swept rays against sphere bodies, and where the time goes.
+"""Benchmark of the glue dispenser: swept rays against sphere bodies, and the real cell's speed.
 
-One run measures, on a ~710 mm rim traversed at 100 mm/s with the default glue (150 mm^3/s in
-0.1 mm^3 droplets, 1 kHz steps):
+One run measures:
 
-1. the swept-ray dispenser under a kinematic nozzle: droplets per second of wall time, real-time
-   factor, and the split of its time (emission, integration, ray test, bookkeeping);
-2. the ray test itself on the batches of that run, replayed three ways: ``World.ray_test``, the
-   conversion proposed for ``cell/world.py`` (:func:`ray_test_hits_only`) and bare
-   ``rayTestBatch`` (the floor);
+1. the swept-ray dispenser under a kinematic nozzle on a box sole, along a ~710 mm rim at
+   100 mm/s with the default glue (150 mm^3/s in 0.1 mm^3 droplets, 1 kHz steps): droplets per
+   second of wall time, real-time factor, and the split of its time (emission, integration, ray
+   test, bookkeeping);
+2. the ray test itself on the batches of that run, replayed through ``World.ray_test`` and bare
+   ``rayTestBatch`` (the floor: what is left is the conversion of the results);
 3. the baseline: the same flow as PyBullet sphere bodies for a short burst (droplets/s and how
    many tunnel through the sole);
-4. the project's arm at 1 kHz along the rim, without glue and with the dispenser on its
-   execution hook: as is, with the proposed ``World.ray_test``, and with rays every second step
-   (``GlueConfig.ray_interval_steps=2``); skipped if ``cell.robot`` cannot run here.
+4. issue 5's speed figure in the world :func:`cell.cellrun.run_cell` builds (belt, the default
+   left sole's 61 k-triangle mesh at the station, stand and arm, the arm's contacts with sole and
+   belt disabled): a constant-speed plan at 100 mm/s through the sole's glue path (85 knots,
+   nozzle frames from the knot normals, 5 mm standoff), IK, then ``execute`` at 1 kHz bare, with
+   the speed-synchronised dispenser on its hook, and with rays every second step; and the same
+   in a second world where the arm's contacts are left on. All on one thread. Per variant:
+   real-time factor, droplets/s of wall time and the per-step split: ``stepSimulation``,
+   ``rayTestBatch``, the rest of ``World.ray_test`` (its conversion), the rest of the dispenser,
+   the rest of ``execute``'s loop (the first two timed by wrapping pybullet's functions).
 
-All figures are ratios against baselines measured in the same process; the machine is shared, so
-absolute times are noisy.
+Every figure is a median of ``--repeat`` interleaved runs, or a ratio against a baseline
+measured in the same process; the machine is shared, so absolute times are noisy.
 
-Run: ``.venv/bin/python benchmarks/bench_dispenser.py [--burst-s 0.3]``
+Run: ``.venv/bin/python benchmarks/bench_dispenser.py [--burst-s 0.3] [--repeat 3] [--no-arm]``
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import math
+import statistics
 import time
+from unittest import mock
 
 import numpy as np
 import pybullet as pb
 import trimesh
 
+import cell.robot
+import cell.world
+from cell.conveyor import Conveyor, SolePose
 from cell.dispenser import Dispenser, GlueConfig
-from cell.errors import InputError, SimulationError
-from cell.world import _RAY_CHUNK, M_PER_MM, RayHits, World
+from cell.planner import plan
+from cell.robot import CellLayout, execute, load_station, offset_along_tool, solve_ik, tool_rotations
+from cell.sole import SoleSpec, make_sole
+from cell.world import M_PER_MM, World
 
 SLAB = (330.0, 140.0, 25.0)  # a box sole around the rim; its top at z = 25 mm
 STANDOFF_MM = 10.0
@@ -71,39 +83,9 @@ def add_cell(world, origin=(0.0, 0.0, 0.0)):
     return slab, belt_id
 
 
-def ray_test_hits_only(world: World, from_mm: np.ndarray, to_mm_: np.ndarray, *,
-                       threads: int = 0) -> RayHits:
-    """The body proposed for ``World.ray_test``: the same results, but only the rays that hit
-    are unpacked (most droplet rays hit nothing) and fewer temporary arrays are made."""
-    a = np.multiply(from_mm, M_PER_MM, dtype=float).reshape(-1, 3)
-    b = np.multiply(to_mm_, M_PER_MM, dtype=float).reshape(-1, 3)
-    if a.shape != b.shape:
-        raise InputError(f"ray starts {a.shape} and ends {b.shape} differ in shape")
-    n = len(a)
-    res = []
-    for s in range(0, n, _RAY_CHUNK):
-        res += pb.rayTestBatch(a[s:s + _RAY_CHUNK], b[s:s + _RAY_CHUNK], numThreads=threads,
-                               physicsClientId=world.client)
-    if len(res) != n:
-        raise SimulationError(f"rayTestBatch returned {len(res)} results for {n} rays")
-    body = np.array([r[0] for r in res], dtype=np.int64).reshape(n)
-    link = np.full(n, -1, dtype=np.int64)
-    frac = np.ones(n)
-    nrm = np.zeros((n, 3))
-    hit = np.flatnonzero(body >= 0)
-    if hit.size:  # only the rays that hit carry data worth converting
-        rows = [res[i] for i in hit.tolist()]
-        link[hit] = [r[1] for r in rows]
-        frac[hit] = [r[2] for r in rows]
-        b[hit] = [r[3] for r in rows]
-        nrm[hit] = [r[4] for r in rows]
-    b /= M_PER_MM  # misses keep the ray end, as World.ray_test does
-    return RayHits(body, link, frac, b, nrm)
-
-
 def run_kinematic(t, pos, vel, *, record=False):
     """The dispenser under a kinematic nozzle along the samples; returns (dispenser, deposit,
-    loop wall s, recorded ray batches)."""
+    loop wall s, replay times of the recorded ray batches)."""
     batches = []
     with World() as world:
         slab, _ = add_cell(world)
@@ -124,23 +106,17 @@ def run_kinematic(t, pos, vel, *, record=False):
             disp.step(t[k], nozzle[k], down, vel[k])
         wall = time.perf_counter() - start
         dep = disp.finish()
-        if record:  # stop recording, then replay the batches in this world, three ways
+        if record:  # stop recording, then replay the batches in this world, two ways
             del world.ray_test
-            batches = replay(world, batches)
-    return disp, dep, wall, batches
+        replays = replay(world, batches) if record else {}
+    return disp, dep, wall, replays
 
 
 def replay(world, batches, repeat=3):
-    """Best-of-``repeat`` wall time of the recorded ray batches through World.ray_test, the
-    proposed conversion and bare rayTestBatch; checks the first two agree."""
-    for a, b in batches[:: max(1, len(batches) // 200)]:
-        h1, h2 = world.ray_test(a, b, threads=1), ray_test_hits_only(world, a, b, threads=1)
-        for f in ("body", "link", "fraction", "position", "normal"):
-            if not np.array_equal(getattr(h1, f), getattr(h2, f)):
-                raise AssertionError(f"the proposed ray_test differs in '{f}'")
+    """Best-of-``repeat`` wall time of the recorded ray batches through World.ray_test and
+    bare rayTestBatch."""
     ways = {
         "World.ray_test": lambda a, b: world.ray_test(a, b, threads=1),
-        "proposed hits-only": lambda a, b: ray_test_hits_only(world, a, b, threads=1),
         "bare rayTestBatch": lambda a, b: pb.rayTestBatch(a * M_PER_MM, b * M_PER_MM, numThreads=1,
                                                           physicsClientId=world.client),
     }
@@ -190,50 +166,128 @@ def sphere_burst(duration_s):
         return len(bodies), wall, int(np.sum(z >= SLAB[2] - 0.5)), int(np.sum(z < SLAB[2] - 0.5))
 
 
-def arm_with_glue(loop, speed=SPEED_MM_S):
-    """The project's arm along the rim at the station, at 1 kHz: (rtf without glue, rtf with,
-    droplets, missed fraction, ik s, tracking error max mm) or the reason it could not run."""
-    try:
-        from cell.robot import CellLayout, execute, load_station, nozzle_down, solve_ik
-    except ImportError as exc:
-        return f"cell.robot not importable ({exc})"
-    layout = CellLayout()
-    t, pos, _, _ = sample(loop + [0.0, 0.0, STANDOFF_MM], speed)
-    p_w, r_w = layout.sole_to_world(pos, nozzle_down(len(pos)))
-    with World() as world:
-        slab, _ = add_cell(world, origin=(layout.station_x_mm, 0.0, 0.0))
-        arm = load_station(world)
-        start = time.perf_counter()
-        jt = solve_ik(arm, p_w, r_w, t_s=t - t[0])
-        ik_s = time.perf_counter() - start
-        bare = execute(world, arm, jt)
-        disp = Dispenser(world, GlueConfig(), target_bodies=[slab], rng=np.random.default_rng(2),
-                         duration_s=float(t[-1]))
-        glued = execute(world, arm, jt, on_step=disp.on_step)
+class _Timed:
+    """``pybullet`` as :mod:`cell.robot` and :mod:`cell.world` see it, with the wall time of
+    ``stepSimulation`` and of ``rayTestBatch`` summed (each call gains well under 1 us)."""
+
+    def __init__(self):
+        self.step_s = self.rays_s = 0.0
+
+    def __getattr__(self, name):
+        return getattr(pb, name)
+
+    def stepSimulation(self, **kw):  # noqa: N802 - pybullet's names
+        t0 = time.perf_counter()
+        pb.stepSimulation(**kw)
+        self.step_s += time.perf_counter() - t0
+
+    def rayTestBatch(self, *args, **kw):  # noqa: N802
+        t0 = time.perf_counter()
+        out = pb.rayTestBatch(*args, **kw)
+        self.rays_s += time.perf_counter() - t0
+        return out
+
+
+def build_cell(sole, *, arm_contacts=False):
+    """The world :func:`cell.cellrun.run_cell` glues in: belt, the sole (default pose) moved to
+    the station, stand and arm; the arm's contacts with sole and belt disabled as run_cell does
+    unless ``arm_contacts``. Returns (world, arm, sole body)."""
+    world = World()
+    belt = Conveyor(world)
+    body = belt.place(sole, SolePose())
+    belt.move_to(CellLayout().station_x_mm)
+    arm = load_station(world, CellLayout())
+    if not arm_contacts:
+        for other in (body, belt.body):
+            world.disable_collisions(arm.body, other)
+    return world, arm, body
+
+
+def glue_plan(sole, arm, n_knots=85, standoff_mm=5.0):
+    """run_cell's plan on the sole's true glue path: ``n_knots`` at equal arc length carried to
+    the station, constant speed, nozzle frames from the knot normals, TCP ``standoff_mm`` back
+    along the nozzle axis; returns (joint trajectory, path length mm, IK wall s)."""
+    gp = sole.glue_path
+    closed = np.vstack([gp, gp[:1]])
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+    idx = np.searchsorted(s, np.arange(n_knots) * s[-1] / n_knots)
+    tangents = np.roll(gp, -1, axis=0)[idx] - np.roll(gp, 1, axis=0)[idx]
+    traj = plan(CellLayout().sole_to_world(gp[idx]), beta=1.0, v_max=500.0, a_max=2000.0,
+                timing="constant-speed", closed=True, speed=SPEED_MM_S)
+    t = traj.times(1000.0)
+    rot = tool_rotations(sole.glue_normal[idx], tangents, traj.knot_phase(t))
+    tcp = offset_along_tool(traj.sample(t)[0], rot, standoff_mm)
+    start = time.perf_counter()
+    jt = solve_ik(arm, tcp, rot, t_s=t)
+    return jt, traj.arc_length(), time.perf_counter() - start
+
+
+def run_arm(world, arm, body, jt, length_mm, glue, seed):
+    """``execute`` of ``jt`` with the dispenser on its hook (none if ``glue`` is None): rtf,
+    droplets/s of wall time, missed fraction, tracking error max and the split per step in us
+    (stepSimulation; the ray test: rayTestBatch and World.ray_test's conversion; the rest of
+    the glue; the rest of the execution loop)."""
+    disp = None if glue is None else Dispenser(world, glue, target_bodies=[body],
+                                               rng=np.random.default_rng(seed),
+                                               duration_s=jt.duration, path_length_mm=length_mm)
+    timed = _Timed()
+    with mock.patch.object(cell.robot, "pb", timed), mock.patch.object(cell.world, "pb", timed):
+        log = execute(world, arm, jt, on_step=None if disp is None else disp.on_step)
+    per = 1e6 / len(log.t_s)
+    tm = disp.timing if disp is not None else None
+    glue_s = tm.total_s if tm else 0.0
+    row = {"rtf": log.real_time_factor, "err": log.error_max_mm, "step": timed.step_s * per,
+           "loop": (log.wall_s - timed.step_s - glue_s) * per}
+    if disp is not None:
         dep = disp.finish()
-        # the same with the conversion proposed for World.ray_test
-        world.ray_test = functools.partial(ray_test_hits_only, world)
-        fast = Dispenser(world, GlueConfig(), target_bodies=[slab], rng=np.random.default_rng(2))
-        proposed = execute(world, arm, jt, on_step=fast.on_step)
-        del world.ray_test
-        if fast.finish().emitted_count != dep.emitted_count:
-            raise AssertionError("the proposed ray_test changed the deposit")
-        # rays every other step
-        every2 = Dispenser(world, GlueConfig(ray_interval_steps=2), target_bodies=[slab],
-                           rng=np.random.default_rng(2))
-        coarse = execute(world, arm, jt, on_step=every2.on_step)
-        dep2 = every2.finish()
-    return (bare.real_time_factor, glued.real_time_factor, dep.emitted_count,
-            dep.missed_fraction, ik_s, glued.error_max_mm, glued.wall_s, disp.timing,
-            proposed.real_time_factor, coarse.real_time_factor, dep2.missed_fraction)
+        row.update(rate=dep.emitted_count / log.wall_s, n=dep.emitted_count,
+                   missed=dep.missed_fraction, bullet=timed.rays_s * per,
+                   convert=(tm.ray_test_s - timed.rays_s) * per,
+                   ray_share=tm.ray_test_s / log.wall_s, rays=tm.rays / len(log.t_s),
+                   glue=(glue_s - tm.ray_test_s) * per)
+    return row
+
+
+def real_cell(repeat):
+    """Part 4: the variants, interleaved ``repeat`` times; returns ({name: median row}, facts)."""
+    sole = make_sole(SoleSpec(side="left"), margin_mm=3.0)
+    cells = {False: build_cell(sole), True: build_cell(sole, arm_contacts=True)}
+    try:
+        world, arm, body = cells[False]
+        jt, length, ik_s = glue_plan(sole, arm)
+        glue = GlueConfig(flow_mode="speed-synchronised")
+        variants = {
+            "arm alone": (False, None),
+            "arm + glue": (False, glue),
+            "arm + glue, rays every 2nd step": (False, GlueConfig(flow_mode="speed-synchronised",
+                                                                  ray_interval_steps=2)),
+            "arm alone, arm contacts on": (True, None),
+            "arm + glue, arm contacts on": (True, glue),
+        }
+        rows = {name: [] for name in variants}
+        for k in range(repeat):
+            for name, (contacts, g) in variants.items():
+                w, a, b = cells[contacts]
+                rows[name].append(run_arm(w, a, b, jt, length, g, seed=k))
+    finally:
+        for w, _, _ in cells.values():
+            w.close()
+    med = {name: {key: statistics.median(r[key] for r in rs) for key in rs[0]}
+           for name, rs in rows.items()}
+    return med, {"length": length, "sim_s": jt.duration, "ik_s": ik_s,
+                 "faces": len(sole.faces)}
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--burst-s", type=float, default=0.3,
                         help="duration of the sphere-body baseline burst [s] (default 0.3)")
-    parser.add_argument("--no-arm", action="store_true", help="skip the arm part")
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="runs of parts 1 and 4 whose median is printed (default 3)")
+    parser.add_argument("--no-arm", action="store_true", help="skip the real cell (part 4)")
     args = parser.parse_args(argv)
+    if args.repeat < 1:
+        parser.error("--repeat must be >= 1")
 
     loop = rim()
     t, pos, vel, length = sample(loop)
@@ -243,10 +297,11 @@ def main(argv=None) -> int:
           f"({GlueConfig().flow_mm3_s:g} mm^3/s, {GlueConfig().droplet_volume_mm3:g} mm^3)\n")
 
     run_kinematic(t[:50], pos[:50], vel[:50])  # load the compiled kernels before timing
-    disp, dep, wall, _ = run_kinematic(t, pos, vel)
+    runs = sorted((run_kinematic(t, pos, vel) for _ in range(args.repeat)), key=lambda r: r[2])
+    disp, dep, wall, _ = runs[len(runs) // 2]
     tm = disp.timing
     rate = dep.emitted_count / wall
-    print("1. swept rays, kinematic nozzle")
+    print(f"1. swept rays, kinematic nozzle (the run of median wall time of {args.repeat})")
     print(f"   {dep.emitted_count} droplets, {dep.landed_count} landed, missed "
           f"{100 * dep.missed_fraction:.2f} %; wall {wall:.3f} s: {rate:,.0f} droplets/s of wall "
           f"time, {sim_s / wall:.1f}x real time, {tm.rays / tm.steps:.1f} rays per step")
@@ -277,22 +332,42 @@ def main(argv=None) -> int:
     print(f"   swept rays: {rate / sp_rate:.1f}x the droplets per second of sphere bodies")
 
     if not args.no_arm:
-        print("\n4. the project's arm at 1 kHz along the rim at the station")
-        res = arm_with_glue(loop)
-        if isinstance(res, str):
-            print(f"   skipped: {res}")
-        else:
-            rtf_bare, rtf_glue, n, missed, ik_s, err, g_wall, gtm, rtf_prop, rtf2, missed2 = res
-            print(f"   IK {ik_s:.2f} s (not in the figures below); tracking error max "
-                  f"{err:.3f} mm")
-            print(f"   arm alone        {rtf_bare:5.1f}x real time")
-            print(f"   arm + glue       {rtf_glue:5.1f}x real time, {n} droplets "
-                  f"({n / g_wall:,.0f} droplets/s of wall time), missed {100 * missed:.2f} %")
-            print(f"   glue's share of the wall time: {100 * gtm.total_s / g_wall:.0f} % "
-                  f"(ray test {100 * gtm.ray_test_s / g_wall:.0f} %)")
-            print(f"   arm + glue, proposed World.ray_test:        {rtf_prop:5.1f}x real time")
-            print(f"   arm + glue, rays every 2nd step (option):   {rtf2:5.1f}x real time, "
-                  f"missed {100 * missed2:.2f} %")
+        med, f = real_cell(args.repeat)
+        print(f"\n4. the real cell (run_cell's world, sole of {f['faces']} triangles): glue path "
+              f"{f['length']:.0f} mm at {SPEED_MM_S:.0f} mm/s, {f['sim_s']:.2f} s at 1 kHz, "
+              f"speed-synchronised glue, one thread; IK {f['ik_s']:.2f} s (not below); medians "
+              f"of {args.repeat} interleaved runs")
+        print(f"   {'':34s} {'real time':>9s} {'droplets/s':>10s} {'missed':>7s} | us per step: "
+              f"{'step':>6s} {'rays':>5s} {'conv':>5s} {'glue':>5s} {'loop':>5s}")
+        for name, r in med.items():
+            glued = "rate" in r
+            print(f"   {name:34s} {r['rtf']:8.1f}x "
+                  + (f"{r['rate']:10,.0f} {100 * r['missed']:6.2f}% |" if glued else
+                     f"{'-':>10s} {'-':>7s} |")
+                  + f" {'':12s} {r['step']:6.1f} "
+                  + (f"{r['bullet']:5.1f} {r['convert']:5.1f} {r['glue']:5.1f}" if glued
+                     else f"{'-':>5s} {'-':>5s} {'-':>5s}")
+                  + f" {r['loop']:5.1f}")
+        print("   (step = stepSimulation, rays = rayTestBatch, conv = the rest of World.ray_test, "
+              "glue = the rest of the dispenser, loop = the rest of execute's loop)")
+        bare, glued, every2 = med["arm alone"], med["arm + glue"], med["arm + glue, rays every 2nd step"]
+        on_bare, on_glued = med["arm alone, arm contacts on"], med["arm + glue, arm contacts on"]
+        print(f"   glue costs {bare['rtf'] / glued['rtf']:.2f}x the wall time of the arm alone; "
+              f"the ray test is {100 * glued['ray_share']:.0f} % of the glued "
+              f"run's wall time; tracking error max {glued['err']:.3f} mm")
+        print(f"   the ray test: {glued['rays']:.1f} rays per step, "
+              f"{glued['bullet'] / glued['rays']:.2f} us a ray in rayTestBatch; World.ray_test's "
+              f"conversion is {100 * glued['convert'] / (glued['convert'] + glued['bullet']):.0f} "
+              f"% of it")
+        print(f"   rays every 2nd step: {every2['rtf'] / glued['rtf']:.2f}x the real-time factor "
+              f"of every step")
+        print(f"   arm contacts on: stepSimulation {on_bare['step'] / bare['step']:.1f}x slower, "
+              f"arm alone {bare['rtf'] / on_bare['rtf']:.1f}x and arm + glue "
+              f"{glued['rtf'] / on_glued['rtf']:.1f}x the wall time of contacts disabled")
+        ok = glued["rtf"] >= 10 and glued["rate"] >= 10_000
+        print(f"   issue 5 (>= 10x real time and >= 10 k droplets/s of wall time, arm at 1 kHz, "
+              f"one core): {'met' if ok else 'NOT met'} ({glued['rtf']:.1f}x, "
+              f"{glued['rate']:,.0f} droplets/s)")
     return 0
 
 

@@ -66,7 +66,9 @@ class RunSettings:
         rate_hz: controller rate of the task-space and joint trajectories.
         tilt_deg, lead_deg: nozzle tilt toward the inside, lead (+) / lag (-) along the travel.
         standoff_mm: nozzle tip height above the glue path along the nozzle axis.
-        glue: dispenser settings (its ``nominal_speed_mm_s`` is set to ``speed_mm_s``).
+        glue: dispenser settings (its ``nominal_speed_mm_s`` is set to ``speed_mm_s``); the
+            cell's default synchronises the flow with the TCP speed and casts the droplets' rays
+            every second physics step.
         bead: bead cross-section model.
         layout: the robot station.
         urdf, tool_link: another arm (path and TCP link), None for the project's arm6.
@@ -93,7 +95,10 @@ class RunSettings:
     tilt_deg: float = 0.0
     lead_deg: float = 0.0
     standoff_mm: float = 5.0
-    glue: GlueConfig = field(default_factory=lambda: GlueConfig(flow_mode="speed-synchronised"))
+    # rays every 2nd 1 ms step: chord error 5 um instead of 1 um, and 1.8x the real-time factor
+    # of the glued cell (benchmarks/bench_dispenser.py, part 4)
+    glue: GlueConfig = field(default_factory=lambda: GlueConfig(flow_mode="speed-synchronised",
+                                                                ray_interval_steps=2))
     bead: BeadModel = field(default_factory=BeadModel)
     layout: CellLayout = field(default_factory=CellLayout)
     urdf: str | None = None
