@@ -1,8 +1,7 @@
 """Benchmark of dataset generation: samples per minute with 1 and 2 local workers, per-stage times.
 
-The sample function is the real one, ``cell.cellrun.dataset_sample``, when it exists, else the
-planner sample of ``tests/dataset_samples.py`` (85 random knots -> time-optimal ``plan`` ->
-1 kHz trajectory CSV + PNG); the output says which. 1 worker runs in this process after one
+The sample function is the real one, ``cell.cellrun.dataset_sample`` (a random sole, pose and
+scanner noise, a full cell cycle, knots at 169 / 85 / 43). 1 worker runs in this process after one
 warm-up sample (imports, JIT); 2 workers are spawned processes, and their time includes starting
 them and their warm-up, amortised over ``--n`` samples, as a user of ``solecell dataset`` pays.
 
@@ -17,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import importlib.util
 import os
 import sys
 import tempfile
@@ -29,16 +27,8 @@ from cell.dataset import generate_dataset, read_manifest
 
 
 def sample_function() -> tuple[str, dict]:
-    """(dotted path, kwargs) of the sample function to measure."""
-    if importlib.util.find_spec("cell.cellrun") is not None:
-        import cell.cellrun
-
-        if hasattr(cell.cellrun, "dataset_sample"):
-            return "cell.cellrun.dataset_sample", {}
-    tests = str(Path(__file__).resolve().parent.parent / "tests")
-    sys.path.insert(0, tests)  # spawned workers inherit sys.path
-    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [tests, os.environ.get("PYTHONPATH")]))
-    return "dataset_samples.planner_sample", {"n_knots": 85, "rate_hz": 1000.0, "timing": "time-optimal"}
+    """(dotted path, kwargs) of the sample function to measure: the real cell cycle."""
+    return "cell.cellrun.dataset_sample", {}
 
 
 def steady_rate(rows: list[dict], workers: int) -> float:

@@ -5,7 +5,8 @@ time of one full default scan (~1300 rays x ~1500 profiles, plus the camera rays
 spent placing the sole's PyBullet body and inside the caster, and rays per second, each also as
 a ratio to the open3d one-thread run measured in the same process. The machine is shared: the
 runs of the four cases are interleaved, repeated, and their medians printed (with the best wall
-time, and the load average before and after).
+time, the load average before and after, and "others": how many cores other processes kept
+busy during the runs, from /proc/stat; on 2 cores, 2-thread figures mean little when it is ~1).
 Then whether open3d's calls release the GIL (they do not: a worker thread casting the next chunk
 could not overlap the Python between calls), and where PyBullet's time goes: ``rayTestBatch``
 itself against ``World.ray_test``'s conversion of its result tuples into arrays, on one chunk.
@@ -54,6 +55,16 @@ def _best(fn, repeat):
         run = (time.perf_counter() - t, time.process_time() - c, out)
         best = run if best is None or run[0] < best[0] else best
     return best
+
+
+def _busy_s() -> float:
+    """CPU seconds the whole machine has spent busy (Linux /proc/stat; nan elsewhere)."""
+    try:
+        with open("/proc/stat") as f:
+            ticks = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return float("nan")
+    return (sum(ticks) - ticks[3] - ticks[4]) / os.sysconf("SC_CLK_TCK")  # all but idle, iowait
 
 
 def _releases_gil(call) -> tuple[bool, float]:
@@ -118,10 +129,12 @@ def main(argv=None) -> int:
         cfg = replace(base, caster=caster, threads=threads)
         cast.update(s=0.0, n=0)
         place.update(s=0.0, n=0)
+        busy = _busy_s()
         wall, cpu, s = _best(lambda: scanner.scan(sole, scanner=cfg,
                                                   rng=np.random.default_rng(0)), 1)
+        others = (_busy_s() - busy - cpu) / wall  # cores busy with other processes meanwhile
         runs.setdefault((caster, threads), []).append(
-            (wall, cpu, place["s"], cast["s"], cast["n"], s.rays_cast))
+            (wall, cpu, place["s"], cast["s"], cast["n"], s.rays_cast, max(others, 0.0)))
 
     for _ in range(max(1, args.repeat)):  # interleaved: load changes hit every case alike
         for threads in (1, 2):
@@ -132,14 +145,15 @@ def main(argv=None) -> int:
 
     print(f"{'caster':9} {'threads':>7} {'runs':>4} {'wall s':>7} {'best s':>7} {'cpu s':>6} "
           f"{'place s':>7} {'cast s':>6} {'rays':>8} {'Mrays/s scan':>12} {'Mrays/s cast':>12} "
-          f"{'wall vs o3d/1':>13}")
+          f"{'wall vs o3d/1':>13} {'others':>6}")
     med = {}
     for (caster, threads), rows in runs.items():
-        wall, cpu, plc, cst, n_cast, rays = (statistics.median(c) for c in zip(*rows, strict=True))
+        wall, cpu, plc, cst, n_cast, rays, others = (statistics.median(c)
+                                                     for c in zip(*rows, strict=True))
         med[caster, threads] = wall
         print(f"{caster:9} {threads:>7} {len(rows):>4} {wall:7.3f} {min(r[0] for r in rows):7.3f} "
               f"{cpu:6.3f} {plc:7.3f} {cst:6.3f} {int(rays):8d} {rays / wall / 1e6:12.2f} "
-              f"{n_cast / cst / 1e6:12.2f} {wall / med['open3d', 1]:13.2f}")
+              f"{n_cast / cst / 1e6:12.2f} {wall / med['open3d', 1]:13.2f} {others:6.2f}")
     o1, o2 = med["open3d", 1], med["open3d", 2]
     print(f"open3d vs pybullet, whole scan: {med['pybullet', 1] / o1:.1f}x faster on 1 thread, "
           f"{med['pybullet', 2] / o2:.1f}x on 2; open3d 2 threads / 1 thread: {o2 / o1:.2f}; "

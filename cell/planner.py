@@ -114,7 +114,9 @@ class Trajectory:
         return float(self.spline.arc_length().sum())
 
     def max_speed(self) -> float:
-        """Exact maximum TCP speed [mm/s] (norm; for per-axis limits, the largest axis speed)."""
+        """Maximum TCP speed [mm/s] (norm; for per-axis limits, the largest axis speed): exact
+        for uniform-scale, sampled 16 times per grid interval for the phase-plane laws (which
+        hold their limits exactly by construction)."""
         if isinstance(self.law, UniformScale):
             s = (self.spline.max_abs_axis_speed_per_segment().max() if self.limits.per_axis
                  else self.spline.max_speed_per_segment().max())
@@ -122,7 +124,8 @@ class Trajectory:
         return float(_dense_max(self, 1))
 
     def max_acceleration(self) -> float:
-        """Exact maximum TCP acceleration [mm/s^2] (norm, or largest axis with per-axis)."""
+        """Maximum TCP acceleration [mm/s^2] (norm, or largest axis with per-axis), exact or
+        sampled as :meth:`max_speed`."""
         if isinstance(self.law, UniformScale):
             s = (self.spline.max_abs_axis_acceleration_per_segment().max() if self.limits.per_axis
                  else self.spline.max_acceleration_per_segment().max())

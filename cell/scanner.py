@@ -28,7 +28,14 @@ points (tests check it): PyBullet's ``rayTestBatch`` on the world itself, or ope
 ``RaycastingScene`` built from the same meshes at the poses the bodies have in the world. open3d
 is the default: measured on the default scan (``benchmarks/bench_scanner.py``) it casts 25-35x
 more rays per second than ``rayTestBatch`` (6-8 M against 0.2-0.3 M on one thread) and makes
-the whole scan about 10x faster.
+the whole scan 10-15x faster.
+
+Speed: the rays go to the caster in chunks of ~32 k; between casts, compiled kernels (numba) turn
+a chunk's hits into incidence tests and the camera rays worth casting, then the seen hits into
+stitched points in both frames; only the random draws stay in numpy, one per chunk, in a fixed
+order. A second core goes to the caster's own threads (``threads``): open3d's calls keep the GIL
+(the benchmark checks it), so a worker thread casting the next chunk cannot overlap the Python
+around it, and one writing the points beside the casts was measured slower on two cores.
 """
 
 from __future__ import annotations
@@ -36,8 +43,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-from concurrent.futures import ThreadPoolExecutor
-from contextlib import nullcontext
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -55,9 +60,7 @@ logger = logging.getLogger(__name__)
 
 _CASTERS = ("open3d", "pybullet")
 _VIEW_TOL_MM = 0.05  # the camera ray stops this short of the point: no self-hit at the point
-_CHUNK_RAYS = 1 << 15  # laser rays per chunk of profiles sharing a draw of the noise
-_PIPELINE = True
-_CAST_CHUNKS = 4  # chunks cast at once (open3d's threads scale better on large batches)
+_CHUNK_RAYS = 1 << 15  # laser rays cast at once (the random draws come per chunk)
 _CONVEYOR, _POSE = ConveyorConfig(), SolePose()  # frozen defaults
 
 
@@ -299,7 +302,7 @@ class _Open3dCaster:
 # (a seed gives the same cloud to the last bit); the random draws stay in numpy, between them.
 @njit(cache=True, nogil=True)
 def _laser_hits(t_hit, nrm, shift, seg_y, seg_z, unit_y, unit_z, h, b, b_n, cos_max, top,
-                box_lo, box_hi, hit, py, pz, ok, cand, cam):  # pragma: no cover (compiled)
+                box_lo, box_hi, hit, py, pz, ok, cand, cam):
     """The laser hits of one chunk, their incidence test, and the camera rays worth casting.
 
     Args: t_hit (m,) first-hit fraction along each laser ray (> 1 or inf: none); nrm (m, 3) its
@@ -341,7 +344,7 @@ def _laser_hits(t_hit, nrm, shift, seg_y, seg_z, unit_y, unit_z, h, b, b_n, cos_
 
 
 @njit(cache=True, nogil=True)
-def _seen(ok, cand, occluded):  # pragma: no cover (compiled)
+def _seen(ok, cand, occluded):
     """(n,) int64 indices of the hits that pass, after the camera's shadows ``occluded``."""
     for c in range(len(cand)):
         if occluded[c]:
@@ -351,7 +354,7 @@ def _seen(ok, cand, occluded):  # pragma: no cover (compiled)
 
 @njit(cache=True, nogil=True)
 def _measure(j, noise, q_mm, hit, py, pz, hit_body, body, ks, enc, unit_y, unit_z, h, c, s, tx,
-             ty, belt, sole, prof, on, o):  # pragma: no cover (compiled)
+             ty, belt, sole, prof, on, o):
     """Write the measured hits ``j`` (hit indices) as points from row ``o`` on; returns the end.
 
     noise (len(j),) or (0,): range noise along the laser ray (mm); q_mm height quantisation (0:
@@ -474,15 +477,12 @@ def scan_body(conveyor: Conveyor, body: int, *, scanner: ScannerConfig = Scanner
     unit_y, unit_z = seg_y / norm, seg_z / norm
     h_mm, b_mm = cfg.stand_off_mm, cfg.baseline_mm
     cos_max = math.cos(math.radians(cfg.max_incidence_deg))
-    per = max(1, _CHUNK_RAYS // cfg.n_rays)  # profiles per chunk: the draws come per chunk
-    batch = per * _CAST_CHUNKS                 # profiles cast at once
-    laser = np.empty((batch * cfg.n_rays, 6), np.float32)
+    per = max(1, _CHUNK_RAYS // cfg.n_rays)  # profiles per chunk
+    laser = np.empty((per * cfg.n_rays, 6), np.float32)
     laser[:, 1:4] = (0.0, h_mm, 0.0)
-    laser[:, 4], laser[:, 5] = np.tile(seg_y, batch), np.tile(seg_z, batch)
+    laser[:, 4], laser[:, 5] = np.tile(seg_y, per), np.tile(seg_z, per)
     m_max = len(laser)
-    # Two sets of per-hit buffers: with a worker, batch b's points are written from one while
-    # batch b + 1 is cast and tested into the other.
-    bufs = [(np.empty(m_max, np.int64), np.empty(m_max), np.empty(m_max)) for _ in range(2)]
+    hit, py, pz = np.empty(m_max, np.int64), np.empty(m_max), np.empty(m_max)
     ok, cand, cam = np.empty(m_max, bool), np.empty(m_max, np.int64), np.empty((m_max, 6), np.float32)
     cap = len(profiles) * cfg.n_rays  # at most one point per laser ray
     points_belt, points_sole = np.empty((cap, 3)), np.empty((cap, 3))
@@ -491,28 +491,9 @@ def scan_body(conveyor: Conveyor, body: int, *, scanner: ScannerConfig = Scanner
     rot_c, rot_s = math.cos(math.radians(pose.yaw_deg)), -math.sin(math.radians(pose.yaw_deg))
     top, no_noise = box_hi[2] - h_mm, np.empty(0)
     n_pts = rays_cast = 0
-
-    def measure(j, hit, py, pz, hit_body, ks):
-        """Measurement errors and points of one batch, chunk by chunk (a seed gives one cloud:
-        the draws come in a fixed order)."""
-        nonlocal n_pts
-        for jc in np.split(j, np.searchsorted(hit[j], np.arange(per, len(ks), per) * cfg.n_rays)):
-            if cfg.dropout > 0:
-                jc = jc[rng.random(len(jc)) >= cfg.dropout]
-            noise = cfg.noise_mm * rng.standard_normal(len(jc)) if cfg.noise_mm > 0 else no_noise
-            n_pts = _measure(jc, noise, cfg.quantisation_mm, hit, py, pz, hit_body, body, ks, enc,
-                             unit_y, unit_z, h_mm, rot_c, rot_s, -pose.x_mm, -pose.y_mm,
-                             points_belt, points_sole, k, on, n_pts)
-
-    threads = cfg.threads or os.cpu_count() or 1
-    pending = []
-    with (ThreadPoolExecutor(1) if threads > 1 and _PIPELINE else nullcontext()) as worker, \
-            tqdm(total=len(profiles), disable=not progress, unit="profile", desc="scan") as bar:
-        for b, s in enumerate(range(0, len(profiles), batch)):
-            if len(pending) == 2:
-                pending.pop(0).result()  # its buffers are the ones to fill now
-            hit, py, pz = bufs[b % 2]
-            ks = profiles[s:s + batch]
+    with tqdm(total=len(profiles), disable=not progress, unit="profile", desc="scan") as bar:
+        for s in range(0, len(profiles), per):
+            ks = profiles[s:s + per]
             shift = e_ref - x_act[ks]                    # the laser plane in the frozen world
             m = len(ks) * cfg.n_rays
             laser[:m, 0] = np.repeat(shift, cfg.n_rays)
@@ -523,13 +504,14 @@ def scan_body(conveyor: Conveyor, body: int, *, scanner: ScannerConfig = Scanner
             # The camera's ray to each hit stops just short of it: any hit on it is a shadow.
             j = _seen(ok[:n_hit], cand[:n_cam], caster.occluded(cam[:n_cam]))
             rays_cast += m + n_cam
-            if worker is None:
-                measure(j, hit, py, pz, hit_body, ks)
-            else:
-                pending.append(worker.submit(measure, j, hit, py, pz, hit_body, ks))
+            # Measurement errors (a seed gives one cloud: the draws come in a fixed order).
+            if cfg.dropout > 0:
+                j = j[rng.random(len(j)) >= cfg.dropout]
+            noise = cfg.noise_mm * rng.standard_normal(len(j)) if cfg.noise_mm > 0 else no_noise
+            n_pts = _measure(j, noise, cfg.quantisation_mm, hit, py, pz, hit_body, body, ks, enc,
+                             unit_y, unit_z, h_mm, rot_c, rot_s, -pose.x_mm, -pose.y_mm,
+                             points_belt, points_sole, k, on, n_pts)
             bar.update(len(ks))
-        for f in pending:
-            f.result()
     conveyor.move_to(float(x_act[-1]))
     points_belt, points_sole, k, on = points_belt[:n_pts], points_sole[:n_pts], k[:n_pts], on[:n_pts]
     if not on.any():

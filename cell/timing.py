@@ -81,7 +81,7 @@ class PhasePlane:
         ud: (M+1,) u' at each grid point.
         udd: (M,) u'' on each interval.
         stretch: factor by which the grid solution was slowed so that the limits hold
-            everywhere between grid points, not only at them (>= 1, typically 1 + 1e-4).
+            everywhere between grid points, not only at them (>= 1; 1.002-1.005 on the paper's tasks).
     """
 
     u: np.ndarray
@@ -306,8 +306,10 @@ def phase_plane(spline: CatmullRom, limits: Limits, *, rest: bool = True,
     everything inside an interval is a polynomial. The speed limit then holds everywhere by
     construction (u'^2 at a grid point is bounded with the exact maximum of |P'| over both
     neighbouring intervals); for acceleration the exact maximum inside every interval is
-    computed and, if it exceeds the limit, the whole law is slowed by the needed factor
-    (``stretch``, typically 1 + 1e-4), so the limits hold everywhere, not only at grid points.
+    computed, intervals overshooting by more than 1 % are halved and the profile solved again
+    (a few rounds at most), and what overshoot remains is removed by slowing the whole law by
+    the needed factor (``stretch``, 1.002-1.005 on the paper's tasks): the limits hold
+    everywhere, not only at grid points.
 
     Args:
         spline: the geometric path.
