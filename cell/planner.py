@@ -81,7 +81,9 @@ class Trajectory:
         Returns:
             ``(pos, vel, acc)``, each of shape (N, 3).
         """
-        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if isinstance(self.law, PhasePlane):  # UniformScale clamps u itself, in place
+            t = np.clip(t, 0.0, self.duration)
         u, ud, udd = self.law.param(t)
         return eval_timed(self.spline.params, self.spline.coeffs, u, ud, udd)
 

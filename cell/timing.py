@@ -62,9 +62,11 @@ class UniformScale:
         return self.k * self.u_end
 
     def param(self, t: np.ndarray):
-        """(u, u', u'') at times ``t``; u' and u'' are constant, returned with shape (1,)."""
-        t = np.asarray(t, dtype=float)
-        return t / self.k, np.full(1, 1.0 / self.k), np.zeros(1)
+        """(u, u', u'') at times ``t`` (clamped to [0, duration]); u' and u'' are constant,
+        returned with shape (1,)."""
+        u = np.divide(t, self.k, dtype=float)
+        np.clip(u, 0.0, self.u_end, out=u)
+        return u, np.full(1, 1.0 / self.k), np.zeros(1)
 
     def time_at(self, u: np.ndarray) -> np.ndarray:
         """Times [s] at which the law reaches parameters ``u``."""
