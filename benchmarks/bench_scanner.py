@@ -19,6 +19,7 @@ Run:  .venv/bin/python benchmarks/bench_scanner.py [--repeat 5] [--pybullet-repe
 from __future__ import annotations
 
 import argparse
+import gc
 import itertools
 import os
 import statistics
@@ -129,6 +130,10 @@ def main(argv=None) -> int:
         cfg = replace(base, caster=caster, threads=threads)
         cast.update(s=0.0, n=0)
         place.update(s=0.0, n=0)
+        # Every run starts from an empty garbage-collector generation: the sole's PyBullet body
+        # (World.add_mesh's tolist()) makes ~60 k lists, and a full collection (~0.1 s) would
+        # otherwise land in every other run, i.e. always in the same case of the interleaving.
+        gc.collect()
         busy = _busy_s()
         wall, cpu, s = _best(lambda: scanner.scan(sole, scanner=cfg,
                                                   rng=np.random.default_rng(0)), 1)

@@ -10,6 +10,7 @@ client id to every PyBullet call; it never touches PyBullet's global default con
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import sys
@@ -169,10 +170,18 @@ class World:
         f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
         if len(v) == 0 or len(f) == 0:
             raise InputError("mesh has no vertices or no faces")
-        v, f = v.tolist(), f.ravel().tolist()  # once for both shapes
-        col = pb.createCollisionShape(pb.GEOM_MESH, vertices=v, indices=f, physicsClientId=self.client)
-        vis = pb.createVisualShape(pb.GEOM_MESH, vertices=v, indices=f, rgbaColor=list(rgba),
-                                   physicsClientId=self.client)
+        # ~60 k small lists: they would set off a full garbage collection (~0.1 s) now and then
+        was = gc.isenabled()
+        gc.disable()
+        try:
+            v, f = v.tolist(), f.ravel().tolist()  # once for both shapes
+            col = pb.createCollisionShape(pb.GEOM_MESH, vertices=v, indices=f,
+                                          physicsClientId=self.client)
+            vis = pb.createVisualShape(pb.GEOM_MESH, vertices=v, indices=f, rgbaColor=list(rgba),
+                                       physicsClientId=self.client)
+        finally:
+            if was:
+                gc.enable()
         if col < 0:
             raise SimulationError("PyBullet could not create a collision shape from the mesh")
         return pb.createMultiBody(0.0, col, vis, to_m(position_mm).tolist(), list(orientation_xyzw),
