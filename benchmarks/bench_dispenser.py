@@ -6,7 +6,8 @@ One run measures:
    100 mm/s with the default glue (150 mm^3/s in 0.1 mm^3 droplets, 1 kHz steps): droplets per
    second of wall time, real-time factor, and the split of its time (emission, integration, ray
    test, bookkeeping);
-2. the ray test itself on the batches of that run, replayed through ``World.ray_test`` and bare
+2. the ray test itself on the batches of that run, replayed through ``World.ray_first_hits``
+   (what the dispenser calls), ``World.ray_test`` and bare
    ``rayTestBatch`` (the floor: what is left is the conversion of the results);
 3. the baseline: the same flow as PyBullet sphere bodies for a short burst (droplets/s and how
    many tunnel through the sole);
@@ -17,7 +18,7 @@ One run measures:
    the speed-synchronised dispenser on its hook, and with rays every second step; and the same
    in a second world where the arm's contacts are left on. All on one thread. Per variant:
    real-time factor, droplets/s of wall time and the per-step split: ``stepSimulation``,
-   ``rayTestBatch``, the rest of ``World.ray_test`` (its conversion), the rest of the dispenser,
+   ``rayTestBatch``, the rest of ``World.ray_first_hits`` (its conversion), the rest of the dispenser,
    the rest of ``execute``'s loop (the first two timed by wrapping pybullet's functions).
 
 Every figure is a median of ``--repeat`` interleaved runs, or a ratio against a baseline
@@ -92,13 +93,13 @@ def run_kinematic(t, pos, vel, *, record=False):
         disp = Dispenser(world, GlueConfig(), target_bodies=[slab], rng=np.random.default_rng(1),
                          duration_s=float(t[-1]))
         if record:
-            plain = world.ray_test
+            plain = world.ray_first_hits
 
             def recording(a, b, **kw):
                 batches.append((a.copy(), b.copy()))
                 return plain(a, b, **kw)
 
-            world.ray_test = recording
+            world.ray_first_hits = recording
         down = np.array([0.0, 0.0, -1.0])
         nozzle = pos + [0.0, 0.0, STANDOFF_MM]
         start = time.perf_counter()
@@ -106,16 +107,17 @@ def run_kinematic(t, pos, vel, *, record=False):
             disp.step(t[k], nozzle[k], down, vel[k])
         wall = time.perf_counter() - start
         dep = disp.finish()
-        if record:  # stop recording, then replay the batches in this world, two ways
-            del world.ray_test
+        if record:  # stop recording, then replay the batches in this world, three ways
+            del world.ray_first_hits
         replays = replay(world, batches) if record else {}
     return disp, dep, wall, replays
 
 
 def replay(world, batches, repeat=3):
-    """Best-of-``repeat`` wall time of the recorded ray batches through World.ray_test and
-    bare rayTestBatch."""
+    """Best-of-``repeat`` wall time of the recorded ray batches through World.ray_first_hits
+    (what the dispenser calls), World.ray_test (every result field) and bare rayTestBatch."""
     ways = {
+        "World.ray_first_hits": lambda a, b: world.ray_first_hits(a, b, threads=1),
         "World.ray_test": lambda a, b: world.ray_test(a, b, threads=1),
         "bare rayTestBatch": lambda a, b: pb.rayTestBatch(a * M_PER_MM, b * M_PER_MM, numThreads=1,
                                                           physicsClientId=world.client),
@@ -225,7 +227,7 @@ def glue_plan(sole, arm, n_knots=85, standoff_mm=5.0):
 def run_arm(world, arm, body, jt, length_mm, glue, seed):
     """``execute`` of ``jt`` with the dispenser on its hook (none if ``glue`` is None): rtf,
     droplets/s of wall time, missed fraction, tracking error max and the split per step in us
-    (stepSimulation; the ray test: rayTestBatch and World.ray_test's conversion; the rest of
+    (stepSimulation; the ray test: rayTestBatch and World.ray_first_hits' conversion; the rest of
     the glue; the rest of the execution loop)."""
     disp = None if glue is None else Dispenser(world, glue, target_bodies=[body],
                                                rng=np.random.default_rng(seed),
@@ -308,20 +310,21 @@ def main(argv=None) -> int:
     per = 1e6 / len(t)
     caller = wall - tm.total_s
     for name, value in (("emission (+ input checks)", tm.emit_s),
-                        ("integration", tm.integrate_s), ("ray test (World.ray_test)",
+                        ("integration", tm.integrate_s), ("ray test (World.ray_first_hits)",
                                                           tm.ray_test_s),
                         ("bookkeeping (landing, body frames)", tm.bookkeeping_s),
                         ("the caller's loop", caller)):
         print(f"   {name:36s} {value * per:6.1f} us/step  {100 * value / wall:5.1f} %")
 
     _, _, _, replays = run_kinematic(t, pos, vel, record=True)
-    world_s = replays["World.ray_test"]
+    world_s = replays["World.ray_first_hits"]
     print("\n2. the ray test on the same batches (best of 3 replays)")
     for name, value in replays.items():
         print(f"   {name:22s} {value * per:6.1f} us/step  {world_s / value:4.2f}x faster than "
-              f"World.ray_test")
+              f"World.ray_first_hits")
     conv = 1 - replays["bare rayTestBatch"] / world_s
-    print(f"   conversion of the results: {100 * conv:.0f} % of World.ray_test")
+    print(f"   conversion of the results: {100 * conv:.0f} % of World.ray_first_hits; "
+          f"ray_first_hits is {replays['World.ray_test'] / world_s:.2f}x faster than ray_test")
 
     n, sp_wall, on_slab, tunnelled = sphere_burst(args.burst_s)
     sp_rate = n / sp_wall
@@ -348,7 +351,7 @@ def main(argv=None) -> int:
                   + (f"{r['bullet']:5.1f} {r['convert']:5.1f} {r['glue']:5.1f}" if glued
                      else f"{'-':>5s} {'-':>5s} {'-':>5s}")
                   + f" {r['loop']:5.1f}")
-        print("   (step = stepSimulation, rays = rayTestBatch, conv = the rest of World.ray_test, "
+        print("   (step = stepSimulation, rays = rayTestBatch, conv = the rest of World.ray_first_hits, "
               "glue = the rest of the dispenser, loop = the rest of execute's loop)")
         bare, glued, every2 = med["arm alone"], med["arm + glue"], med["arm + glue, rays every 2nd step"]
         on_bare, on_glued = med["arm alone, arm contacts on"], med["arm + glue, arm contacts on"]
@@ -356,7 +359,7 @@ def main(argv=None) -> int:
               f"the ray test is {100 * glued['ray_share']:.0f} % of the glued "
               f"run's wall time; tracking error max {glued['err']:.3f} mm")
         print(f"   the ray test: {glued['rays']:.1f} rays per step, "
-              f"{glued['bullet'] / glued['rays']:.2f} us a ray in rayTestBatch; World.ray_test's "
+              f"{glued['bullet'] / glued['rays']:.2f} us a ray in rayTestBatch; World.ray_first_hits' "
               f"conversion is {100 * glued['convert'] / (glued['convert'] + glued['bullet']):.0f} "
               f"% of it")
         print(f"   rays every 2nd step: {every2['rtf'] / glued['rtf']:.2f}x the real-time factor "

@@ -289,8 +289,8 @@ def _advance_kernel(pos, vel, t_pos, state, lo, n, t_s, g, ray_from, ray_to, ray
     return m, lo
 
 
-def _settle_kernel(m, rows, hit_body, hit_frac, hit_pos, ray_h, targets, t_s, floor_z, max_flight,
-                   pos, t_emit, t_land, state, body, landed_rows):
+def _settle_kernel(m, rows, hit_body, hit_frac, ray_from, ray_to, ray_h, targets, t_s, floor_z,
+                   max_flight, pos, t_emit, t_land, state, body, landed_rows):
     """Land or miss the droplets whose rays hit something, fell or flew too long; returns the
     number landed on a target (their rows in landed_rows) and the number settled."""
     n_landed = 0
@@ -299,8 +299,8 @@ def _settle_kernel(m, rows, hit_body, hit_frac, hit_pos, ray_h, targets, t_s, fl
         i = rows[j]
         b = hit_body[j]
         if b >= 0:
-            for c in range(3):
-                pos[i, c] = hit_pos[j, c]
+            for c in range(3):  # the hit point on the ray
+                pos[i, c] = ray_from[j, c] + hit_frac[j] * (ray_to[j, c] - ray_from[j, c])
             t_land[i] = t_s - ray_h[j] * (1.0 - hit_frac[j])
             body[i] = b
             state[i] = _MISSED
@@ -567,10 +567,11 @@ class Dispenser:
             self.timing.integrate_s += time.perf_counter() - t0
             return
         t1 = time.perf_counter()
-        hits = self.world.ray_test(self._ray_from[:m], self._ray_to[:m], threads=_RAY_THREADS)
+        hit_body, hit_frac = self.world.ray_first_hits(self._ray_from[:m], self._ray_to[:m],
+                                                       threads=_RAY_THREADS)
         t2 = time.perf_counter()
         n_landed, n_settled = self._settle_k(
-            m, self._rows, hits.body, hits.fraction, hits.position, self._ray_h, self.targets,
+            m, self._rows, hit_body, hit_frac, self._ray_from, self._ray_to, self._ray_h, self.targets,
             t_s, float(c.floor_z_mm), float(c.max_flight_s), self._pos, self._t_emit,
             self._t_land, self._state, self._body, self._landed_rows)
         self._flying -= n_settled

@@ -229,17 +229,8 @@ class World:
         Returns:
             RayHits with one row per ray (the first hit along each ray).
         """
-        a = np.multiply(from_mm, M_PER_MM, dtype=float).reshape(-1, 3)
-        b = np.multiply(to_mm_, M_PER_MM, dtype=float).reshape(-1, 3)
-        if a.shape != b.shape:
-            raise InputError(f"ray starts {a.shape} and ends {b.shape} differ in shape")
+        a, b, res = self._ray_batch(from_mm, to_mm_, threads)
         n = len(a)
-        res = []
-        for s in range(0, n, _RAY_CHUNK):
-            res += pb.rayTestBatch(a[s:s + _RAY_CHUNK], b[s:s + _RAY_CHUNK], numThreads=threads,
-                                   physicsClientId=self.client)
-        if len(res) != n:
-            raise SimulationError(f"rayTestBatch returned {len(res)} results for {n} rays")
         body = np.array([r[0] for r in res], dtype=np.int64).reshape(n)
         link = np.full(n, -1, dtype=np.int64)
         frac = np.ones(n)
@@ -253,3 +244,31 @@ class World:
             nrm[hit] = [r[4] for r in rows]
         b /= M_PER_MM  # misses keep the ray end
         return RayHits(body, link, frac, b, nrm)
+
+    def ray_first_hits(self, from_mm: np.ndarray, to_mm_: np.ndarray, *,
+                       threads: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """The lean form of :meth:`ray_test`: (N,) body ids (-1: no hit) and (N,) hit fractions
+        (1 where nothing was hit). The hit point is ``from + fraction (to - from)``. For small
+        batches (a dispenser's droplets: ~10 rays a step) this costs a fraction of ray_test's
+        conversion of every result field (benchmarks/bench_dispenser.py)."""
+        _, _, res = self._ray_batch(from_mm, to_mm_, threads)
+        n = len(res)
+        body = np.fromiter((r[0] for r in res), np.int64, n)
+        frac = np.fromiter((r[2] for r in res), float, n)
+        frac[body < 0] = 1.0
+        return body, frac
+
+    def _ray_batch(self, from_mm, to_mm_, threads):
+        """(starts m, ends m, pybullet's result tuples) of a batch, chunked below the limit."""
+        a = np.multiply(from_mm, M_PER_MM, dtype=float).reshape(-1, 3)
+        b = np.multiply(to_mm_, M_PER_MM, dtype=float).reshape(-1, 3)
+        if a.shape != b.shape:
+            raise InputError(f"ray starts {a.shape} and ends {b.shape} differ in shape")
+        n = len(a)
+        res = []
+        for s in range(0, n, _RAY_CHUNK):
+            res += pb.rayTestBatch(a[s:s + _RAY_CHUNK], b[s:s + _RAY_CHUNK], numThreads=threads,
+                                   physicsClientId=self.client)
+        if len(res) != n:
+            raise SimulationError(f"rayTestBatch returned {len(res)} results for {n} rays")
+        return a, b, res
