@@ -1,9 +1,9 @@
 """Planner speed against its baselines, measured in the same process.
 
 1. plan + sample position, velocity, acceleration at 1 kHz, against scipy's CubicSpline doing the
-   same job (fit through the same knots at the same knot times, evaluate the three at the same
-   samples), on (a) the paper's task #2, (b) a 169-knot closed sole rim (~660 mm) at 100 mm/s,
-   (c) 10,000 knots. Target: ratio <= 0.5 on (b) and (c).
+   same job (fit through the same knots at the same knot times, make the 1 kHz time grid,
+   evaluate the three at its samples), on (a) the paper's task #2, (b) a 169-knot closed sole
+   rim (~660 mm) at 100 mm/s, (c) 10,000 knots. Target: ratio <= 0.5 on (b) and (c).
 2. The time-optimal law against toppra (same geometric path, same box limits), on task #2:
    solve time and duration. Target: >= 10x faster, duration within 3 %.
 
@@ -55,14 +55,18 @@ def versus_cubic(name, knots, repeats, **kw):
         tr = cell.plan(knots, **kw)
         tr.sample_rate(1000.0)
 
-    def cubic():
+    def cubic():  # the same job: the spline, the 1 kHz time grid, three evaluations
         cs = CubicSpline(kt, path_knots, bc_type="clamped")
-        cs(t), cs(t, 1), cs(t, 2)
+        tt = np.arange(len(t)) / 1000.0
+        cs(tt), cs(tt, 1), cs(tt, 2)
 
-    m_o, b_o = best_of(ours, repeats)
-    m_c, b_c = best_of(cubic, repeats)
-    print(f"{name:<44} {len(knots):>6} {len(t):>7} {m_o * 1e3:>9.3f} {m_c * 1e3:>9.3f} "
-          f"{m_o / m_c:>7.2f}")
+    # interleaved, so that a burst of load hits both alike; the ratio of the best times is the
+    # steadiest figure on a shared machine, the ratio of the medians is printed beside it
+    runs = [(best_of(ours, 1), best_of(cubic, 1)) for _ in range(repeats)]
+    o = np.array([r[0][1] for r in runs])
+    c = np.array([r[1][1] for r in runs])
+    print(f"{name:<44} {len(knots):>6} {len(t):>7} {o.min() * 1e3:>9.3f} {c.min() * 1e3:>9.3f} "
+          f"{o.min() / c.min():>7.2f} {np.median(o) / np.median(c):>7.2f}")
 
 
 def versus_toppra(beta, repeats=5):
@@ -119,8 +123,9 @@ def versus_toppra(beta, repeats=5):
 
 def main():
     print("1) plan + sample at 1 kHz vs scipy CubicSpline (same knots, knot times, samples); "
-          "median of repeats")
-    print(f"{'case':<44} {'knots':>6} {'samples':>7} {'ours ms':>9} {'cubic ms':>9} {'ratio':>7}")
+          "best of interleaved repeats (and the ratio of the medians)")
+    print(f"{'case':<44} {'knots':>6} {'samples':>7} {'ours ms':>9} {'cubic ms':>9} {'ratio':>7} "
+          f"{'median':>7}")
     versus_cubic("(a) paper task #2, uniform-scale", TASK2, 200, beta=1.0, v_max=1000, a_max=2000)
     rim = sole_rim()
     versus_cubic("(b) 169-knot rim, 100 mm/s, uniform-scale", rim, 200, beta=1.0, v_max=100,

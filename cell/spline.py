@@ -77,23 +77,8 @@ class CatmullRom:
         else:
             # virtual control points of Eq. 8-9: P0 = P2 and P(n+1) = P(n-1)
             ext = np.concatenate([knots[1:2], knots, knots[-2:-1]])
-        u = knot_parameters(ext, beta)
-        u = u - u[1]
-        h = np.diff(u)  # (len(ext) - 1,) parameter intervals between control points
-        dp = np.diff(ext, axis=0) / h[:, None]  # chord slopes
-        # Barry–Goldman tangent at control point j (1..len-2):
-        #   m_j = (P_j - P_{j-1})/h_{j-1} - (P_{j+1} - P_{j-1})/(h_{j-1} + h_j) + (P_{j+1} - P_j)/h_j
-        span = ext[2:] - ext[:-2]
-        m = dp[:-1] - span / (h[:-1] + h[1:])[:, None] + dp[1:]
         nseg = n if periodic else n - 1
-        hs = h[1 : nseg + 1]
-        p0, p1 = ext[1 : nseg + 1], ext[2 : nseg + 2]
-        m0, m1 = m[:nseg], m[1 : nseg + 1]
-        delta = (p1 - p0) / hs[:, None]
-        c2 = (3.0 * delta - 2.0 * m0 - m1) / hs[:, None]
-        c3 = (m0 + m1 - 2.0 * delta) / (hs**2)[:, None]
-        coeffs = np.stack([p0, m0, c2, c3], axis=1)
-        params = u[1 : nseg + 2].copy()
+        params, coeffs = _barry_goldman(ext, float(beta), nseg)
         return cls(knots, params, coeffs, bool(periodic), float(beta))
 
     # -- evaluation ---------------------------------------------------------------------------
@@ -147,11 +132,7 @@ class CatmullRom:
 
         P'' is linear in tau, so |P''|^2 is a convex quadratic: its maximum is at an end.
         """
-        c2, c3 = self.coeffs[:, 2], self.coeffs[:, 3]
-        h = np.diff(self.params)[:, None]
-        a0 = 2.0 * c2
-        a1 = 2.0 * c2 + 6.0 * h * c3
-        return np.sqrt(np.maximum(np.einsum("ij,ij->i", a0, a0), np.einsum("ij,ij->i", a1, a1)))
+        return _max_acceleration(self.params, self.coeffs)
 
     def max_abs_axis_speed_per_segment(self) -> np.ndarray:
         """(s, 3) exact maximum of |P'_k(u)| per segment and axis (P'_k is a quadratic)."""
@@ -236,48 +217,49 @@ def real_roots_cubic(coef, upper):
     m = coef.shape[0]
     out = np.zeros((m, 3))
     for i in range(m):
-        a, b, c, d = coef[i, 0], coef[i, 1], coef[i, 2], coef[i, 3]
-        hi = upper[i]
-        scale = abs(a) * hi**3 + abs(b) * hi**2 + abs(c) * hi + abs(d)
-        r = np.zeros(3)
-        if abs(a) * hi**3 > 1e-12 * scale:
-            sh = b / (3.0 * a)
-            p = c / a - b * b / (3.0 * a * a)
-            q = 2.0 * b**3 / (27.0 * a**3) - b * c / (3.0 * a * a) + d / a
-            disc = (q / 2.0) ** 2 + (p / 3.0) ** 3
-            if disc > 0:
-                sq = np.sqrt(disc)
-                y = np.cbrt(-q / 2.0 + sq) + np.cbrt(-q / 2.0 - sq)
-                r[0] = r[1] = r[2] = y - sh
-            else:
-                rr = np.sqrt(max(-p / 3.0, 0.0))
-                arg = -q / (2.0 * rr**3) if rr > 0 else 0.0
-                phi = np.arccos(min(1.0, max(-1.0, arg))) / 3.0
-                for k in range(3):
-                    r[k] = 2.0 * rr * np.cos(phi - 2.0 * np.pi * k / 3.0) - sh
-        elif b != 0.0:
-            dq = np.sqrt(max(c * c - 4.0 * b * d, 0.0))
-            r[0] = (-c + dq) / (2.0 * b)
-            r[1] = (-c - dq) / (2.0 * b)
-            r[2] = r[0]
-        elif c != 0.0:
-            r[0] = r[1] = r[2] = -d / c
-        for k in range(3):
-            t = r[k]
-            if not np.isfinite(t):
-                t = 0.0
-            f = _cubic_value(a, b, c, d, t)
-            for _ in range(2):
-                fp = (3.0 * a * t + 2.0 * b) * t + c
-                if fp == 0.0:
-                    break
-                tn = t - f / fp
-                fn = _cubic_value(a, b, c, d, tn)
-                if not (abs(fn) < abs(f)):
-                    break
-                t, f = tn, fn
-            out[i, k] = min(max(t, 0.0), hi)
+        _cubic_roots3(coef[i, 0], coef[i, 1], coef[i, 2], coef[i, 3], upper[i], out[i])
     return out
+
+
+@njit(cache=True)
+def _cubic_roots3(a, b, c, d, hi, out):
+    """The real roots in [0, hi] of a t^3 + b t^2 + c t + d into out[0:3] (0 where none), as
+    :func:`real_roots_cubic` for one cubic, without allocating (the segment loops call it)."""
+    scale = abs(a) * hi**3 + abs(b) * hi**2 + abs(c) * hi + abs(d)
+    out[0] = out[1] = out[2] = 0.0
+    if abs(a) * hi**3 > 1e-12 * scale:
+        sh = b / (3.0 * a)
+        p = c / a - b * b / (3.0 * a * a)
+        q = 2.0 * b**3 / (27.0 * a**3) - b * c / (3.0 * a * a) + d / a
+        disc = (q / 2.0) ** 2 + (p / 3.0) ** 3
+        if disc > 0:
+            sq = np.sqrt(disc)
+            out[0] = out[1] = out[2] = np.cbrt(-q / 2.0 + sq) + np.cbrt(-q / 2.0 - sq) - sh
+        else:
+            rr = np.sqrt(max(-p / 3.0, 0.0))
+            arg = -q / (2.0 * rr**3) if rr > 0 else 0.0
+            phi = np.arccos(min(1.0, max(-1.0, arg))) / 3.0
+            for k in range(3):
+                out[k] = 2.0 * rr * np.cos(phi - 2.0 * np.pi * k / 3.0) - sh
+    elif b != 0.0:
+        dq = np.sqrt(max(c * c - 4.0 * b * d, 0.0))
+        out[0] = (-c + dq) / (2.0 * b)
+        out[1] = out[2] = (-c - dq) / (2.0 * b)
+    elif c != 0.0:
+        out[0] = out[1] = out[2] = -d / c
+    for k in range(3):
+        t = out[k] if np.isfinite(out[k]) else 0.0
+        f = _cubic_value(a, b, c, d, t)
+        for _ in range(2):  # Newton polish where it lowers the residual
+            fp = (3.0 * a * t + 2.0 * b) * t + c
+            if fp == 0.0:
+                break
+            tn = t - f / fp
+            fn = _cubic_value(a, b, c, d, tn)
+            if not (abs(fn) < abs(f)):
+                break
+            t, f = tn, fn
+        out[k] = min(max(t, 0.0), hi)
 
 
 @njit(cache=True)
@@ -285,26 +267,91 @@ def _max_speed(params, coeffs):
     """Exact max of |P'| per segment: ends and the roots of P'.P'' (compiled, one pass)."""
     s = coeffs.shape[0]
     out = np.empty(s)
-    cub = np.empty((1, 4))
-    hi = np.empty(1)
+    roots = np.empty(3)
     for i in range(s):
-        c1, c2, c3 = coeffs[i, 1], coeffs[i, 2], coeffs[i, 3]
+        hi = params[i + 1] - params[i]
         # P'.P''/2 = c1.c2 + (3 c1.c3 + 2 c2.c2) tau + 9 c2.c3 tau^2 + 9 c3.c3 tau^3
-        cub[0, 0] = 9.0 * np.dot(c3, c3)
-        cub[0, 1] = 9.0 * np.dot(c2, c3)
-        cub[0, 2] = 3.0 * np.dot(c1, c3) + 2.0 * np.dot(c2, c2)
-        cub[0, 3] = np.dot(c1, c2)
-        hi[0] = params[i + 1] - params[i]
-        roots = real_roots_cubic(cub, hi)
+        c11 = c12 = c13 = c22 = c23 = c33 = 0.0
+        for d in range(3):
+            x1, x2, x3 = coeffs[i, 1, d], coeffs[i, 2, d], coeffs[i, 3, d]
+            c11 += x1 * x1
+            c12 += x1 * x2
+            c13 += x1 * x3
+            c22 += x2 * x2
+            c23 += x2 * x3
+            c33 += x3 * x3
+        _cubic_roots3(9.0 * c33, 9.0 * c23, 3.0 * c13 + 2.0 * c22, c12, hi, roots)
         best = 0.0
         for k in range(5):
-            t = 0.0 if k == 0 else (hi[0] if k == 1 else roots[0, k - 2])
-            v2 = 0.0
-            for d in range(3):
-                v = c1[d] + t * (2.0 * c2[d] + 3.0 * t * c3[d])
-                v2 += v * v
+            t = 0.0 if k == 0 else (hi if k == 1 else roots[k - 2])
+            # |c1 + 2 c2 t + 3 c3 t^2|^2 from the Gram entries
+            a, b, c = 1.0, 2.0 * t, 3.0 * t * t
+            v2 = (a * a * c11 + b * b * c22 + c * c * c33
+                  + 2.0 * (a * b * c12 + a * c * c13 + b * c * c23))
             best = max(best, v2)
-        out[i] = np.sqrt(best)
+        out[i] = np.sqrt(max(best, 0.0))
+    return out
+
+
+@njit(cache=True)
+def _barry_goldman(ext, beta, nseg):
+    """Segment parameters and cubic coefficients of the Catmull-Rom through control points.
+
+    ``ext`` holds the knots with one control point before and two after (virtual or wrapped).
+    Knot times follow Eq. 4, ``u_{j+1} = u_j + |P_{j+1} - P_j|^beta``, shifted so that the first
+    knot is at 0. The Barry-Goldman pyramid's tangent at control point j is
+
+        m_j = (P_j - P_{j-1})/h_{j-1} - (P_{j+1} - P_{j-1})/(h_{j-1} + h_j) + (P_{j+1} - P_j)/h_j
+
+    and each segment is the Hermite cubic with those end tangents (equal to the pyramid, Eq. 5).
+    Compiled: for the 5 to 10,000 knots the planner sees, numpy's per-call cost dominated.
+    """
+    m = ext.shape[0]
+    h = np.empty(m - 1)
+    for j in range(m - 1):
+        d2 = 0.0
+        for d in range(3):
+            x = ext[j + 1, d] - ext[j, d]
+            d2 += x * x
+        h[j] = np.sqrt(d2) ** beta
+    params = np.empty(nseg + 1)
+    params[0] = 0.0
+    for j in range(nseg):
+        params[j + 1] = params[j] + h[j + 1]
+    tang = np.empty((nseg + 1, 3))
+    for j in range(nseg + 1):  # tangent at control point j + 1
+        ha, hb = h[j], h[j + 1]
+        for d in range(3):
+            tang[j, d] = ((ext[j + 1, d] - ext[j, d]) / ha - (ext[j + 2, d] - ext[j, d]) / (ha + hb)
+                          + (ext[j + 2, d] - ext[j + 1, d]) / hb)
+    coeffs = np.empty((nseg, 4, 3))
+    for i in range(nseg):
+        hs = h[i + 1]
+        for d in range(3):
+            p0, p1 = ext[i + 1, d], ext[i + 2, d]
+            m0, m1 = tang[i, d], tang[i + 1, d]
+            delta = (p1 - p0) / hs
+            coeffs[i, 0, d] = p0
+            coeffs[i, 1, d] = m0
+            coeffs[i, 2, d] = (3.0 * delta - 2.0 * m0 - m1) / hs
+            coeffs[i, 3, d] = (m0 + m1 - 2.0 * delta) / (hs * hs)
+    return params, coeffs
+
+
+@njit(cache=True)
+def _max_acceleration(params, coeffs):
+    """max(|P''(0)|, |P''(h)|) per segment (compiled: numpy's per-call cost dominated)."""
+    s = coeffs.shape[0]
+    out = np.empty(s)
+    for i in range(s):
+        h = params[i + 1] - params[i]
+        a0 = a1 = 0.0
+        for d in range(3):
+            x = 2.0 * coeffs[i, 2, d]
+            y = x + 6.0 * h * coeffs[i, 3, d]
+            a0 += x * x
+            a1 += y * y
+        out[i] = np.sqrt(max(a0, a1))
     return out
 
 

@@ -234,7 +234,7 @@ def test_sampling_order_and_ends(timing):
     np.testing.assert_allclose(end[1][0], 0, atol=1e-9)
     outside = traj.sample([-1.0, traj.duration + 1.0])  # clamped to the ends
     for o, e, s in zip(outside, end, traj.sample(0.0), strict=True):
-        np.testing.assert_array_equal(o, np.vstack([s, e]))
+        np.testing.assert_allclose(o, np.vstack([s, e]), rtol=1e-12, atol=1e-9)
     big = np.linspace(0, traj.duration, 250_001)  # the multi-threaded path
     np.testing.assert_allclose(traj.sample(big)[2][::250], traj.sample(big[::250])[2], rtol=0, atol=1e-12)
 

@@ -79,7 +79,7 @@ def test_periodic_spline_is_c1_at_the_seam():
        scale=st.floats(0.01, 1000.0), kind=st.sampled_from(["walk", "collinear", "hairpin", "spiky"]))
 def test_exact_segment_maxima_bound_dense_samples(seed, n, beta, scale, kind):
     sp = CatmullRom.through(random_knots(seed, n, scale, kind), beta)
-    frac = np.linspace(0, 1 - 1e-12, 2001)  # stay inside: P'' jumps at the knots
+    frac = np.linspace(0, 1 - 1e-9, 2001)  # stay inside: P'' jumps at the knots
     h = np.diff(sp.params)
     u = (sp.params[:-1, None] + h[:, None] * frac).ravel()
     _, d1, d2 = sp.evaluate(u)
@@ -93,7 +93,7 @@ def test_exact_segment_maxima_bound_dense_samples(seed, n, beta, scale, kind):
     assert np.all(dense_a <= amax * (1 + 1e-9) + 1e-300)
     # and the exact maximum is attained (within what a 2001-point grid can resolve)
     assert np.all(dense_v >= vmax * (1 - 1e-5))
-    np.testing.assert_allclose(dense_a, amax, rtol=1e-9)
+    np.testing.assert_allclose(dense_a, amax, rtol=1e-8)  # the end itself is not sampled
     ax_v = sp.max_abs_axis_speed_per_segment()
     dense_ax = np.zeros((sp.n_segments, 3))
     np.maximum.at(dense_ax, seg, np.abs(d1))
