@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from .errors import LimitError
-from .spline import CatmullRom, real_roots_cubic
+from .spline import CatmullRom, _cubic_roots3
 
 __all__ = ["Limits", "UniformScale", "PhasePlane", "uniform_scale_factor", "phase_plane"]
 
@@ -201,51 +201,55 @@ def _scan(ds, ts, ns, te, ne, mvc, a, per_axis):
     return z
 
 
-def _frames(d1, d2, scale):
-    """Unit tangent, curvature vector and |P'| from P' and P''.
-
-    Where the path is at rest in u (|P'| <= 1e-9 scale: open ends, hairpins) the tangent is
-    the direction the path leaves in, P''/|P''|, the curvature vector 0 and |P'| exactly 0.
-    """
-    n1 = np.linalg.norm(d1, axis=1)
-    moving = n1 > 1e-9 * scale
-    n1 = np.where(moving, n1, 0.0)
-    n2 = np.linalg.norm(d2, axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(moving[:, None], d1 / n1[:, None],
-                     np.where((n2 > 0)[:, None], d2 / n2[:, None], 0.0))
-        perp = d2 - np.einsum("ij,ij->i", d2, t)[:, None] * t
-        k = np.where(moving[:, None], perp / (n1**2)[:, None], 0.0)
-    return t, k, n1
-
-
-def _curvature_mvc(k, a, per_axis):
-    """Largest speed^2 at which driving at constant speed keeps |a| <= a_max (v^2 kappa <= a)."""
-    kk = np.abs(k).max(axis=1) if per_axis else np.linalg.norm(k, axis=1)
-    with np.errstate(divide="ignore"):
-        return np.where(kk > 0, a / kk, np.inf)
+@njit(cache=True)
+def _accel_ratio_kernel(params, coeffs, x, w, a, per_axis):
+    m = coeffs.shape[0]
+    out = np.empty(m)
+    roots = np.empty(3)
+    A0, A1, A2 = np.empty(3), np.empty(3), np.empty(3)
+    for j in range(m):
+        h = params[j + 1] - params[j]
+        # acc(tau) = A0 + A1 tau + A2 tau^2 on the interval (tau from its start)
+        for i in range(3):
+            c1, c2, c3 = coeffs[j, 1, i], 2.0 * coeffs[j, 2, i], coeffs[j, 3, i]
+            A0[i] = c2 * x[j] + c1 * w[j]
+            A1[i] = 3.0 * w[j] * c2 + 6.0 * c3 * x[j]
+            A2[i] = 15.0 * w[j] * c3
+        best = 0.0
+        if per_axis:
+            for i in range(3):
+                best = max(best, abs(A0[i]), abs(A0[i] + h * (A1[i] + h * A2[i])))
+                if A2[i] != 0.0:
+                    tv = -A1[i] / (2.0 * A2[i])
+                    if 0.0 < tv < h:
+                        best = max(best, abs(A0[i] + tv * (A1[i] + tv * A2[i])))
+        else:
+            d00 = d01 = d02 = d11 = d12 = d22 = 0.0
+            for i in range(3):
+                d00 += A0[i] * A0[i]
+                d01 += A0[i] * A1[i]
+                d02 += A0[i] * A2[i]
+                d11 += A1[i] * A1[i]
+                d12 += A1[i] * A2[i]
+                d22 += A2[i] * A2[i]
+            # d|acc|^2/dtau / 2 = A0.A1 + (2 A0.A2 + A1.A1) tau + 3 A1.A2 tau^2 + 2 A2.A2 tau^3
+            _cubic_roots3(2.0 * d22, 3.0 * d12, 2.0 * d02 + d11, d01, h, roots)
+            for k in range(5):
+                t = 0.0 if k == 0 else (h if k == 1 else roots[k - 2])
+                q = 0.0
+                for i in range(3):
+                    e = A0[i] + t * (A1[i] + t * A2[i])
+                    q += e * e
+                best = max(best, q)
+            best = np.sqrt(best)
+        out[j] = best / a
+    return out
 
 
 def _accel_ratio(fine: CatmullRom, x: np.ndarray, w: np.ndarray, limits: Limits) -> np.ndarray:
     """(M,) exact max over each grid interval of |acceleration| / a_max for the profile (x, w)."""
-    h = np.diff(fine.params)
-    c1, c2, c3 = fine.coeffs[:, 1], 2.0 * fine.coeffs[:, 2], fine.coeffs[:, 3]
-    # acc(tau) = A0 + A1 tau + A2 tau^2 on each interval (tau from its start)
-    A0 = c2 * x[:-1, None] + c1 * w[:, None]
-    A1 = 3.0 * w[:, None] * c2 + 6.0 * c3 * x[:-1, None]
-    A2 = 15.0 * w[:, None] * c3
-    if limits.per_axis:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tv = np.where(np.abs(A2) > 0, -A1 / (2.0 * A2), 0.0)
-        tv = np.clip(tv, 0.0, h[:, None])
-        cand = [A0, A0 + h[:, None] * (A1 + h[:, None] * A2), A0 + tv * (A1 + tv * A2)]
-        return np.abs(np.stack(cand)).max(axis=(0, 2)) / limits.a_max
-    dot = lambda p, q: np.einsum("ij,ij->i", p, q)  # noqa: E731
-    cub = np.stack([2.0 * dot(A2, A2), 3.0 * dot(A1, A2), 2.0 * dot(A0, A2) + dot(A1, A1),
-                    dot(A0, A1)], axis=1)
-    tau = np.concatenate([np.zeros((len(h), 1)), h[:, None], real_roots_cubic(cub, h)], axis=1)
-    acc = A0[:, None] + tau[..., None] * (A1[:, None] + tau[..., None] * A2[:, None])
-    return np.sqrt(np.einsum("ijk,ijk->ij", acc, acc).max(axis=1)) / limits.a_max
+    return _accel_ratio_kernel(fine.params, fine.coeffs, x, w, float(limits.a_max),
+                               bool(limits.per_axis))
 
 
 # Where the grid solution overshoots the acceleration limit between grid points by more than
@@ -256,42 +260,157 @@ _REFINE_TOL = 1e-2
 _REFINE_GROWTH = 4
 
 
-def _profile(fine: CatmullRom, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
-    """The time-optimal x = u'^2 at the grid points ``fine.params`` and u'' per interval."""
-    du = np.diff(fine.params)
-    c = fine.coeffs
-    d1s, d2s = c[:, 1], 2.0 * c[:, 2]
-    d1e = c[:, 1] + du[:, None] * (2.0 * c[:, 2] + 3.0 * du[:, None] * c[:, 3])
-    d2e = 2.0 * c[:, 2] + 6.0 * du[:, None] * c[:, 3]
-    a, v = limits.a_max, limits.v_max
-    scale = max(float(np.linalg.norm(d1s, axis=1).max()), 1e-300)
-    ts, ns, n1s = _frames(d1s, d2s, scale)
-    te, ne, n1e = _frames(d1e, d2e, scale)
-    speed = np.concatenate([n1s, n1e[-1:]])  # |P'| at the grid points
-    # speed bound in u'^2 with the exact max of |P'| (per axis: |P'_k|) over both neighbours
-    pmax = (fine.max_abs_axis_speed_per_segment().max(axis=1) if limits.per_axis
-            else fine.max_speed_per_segment())
-    pm = np.maximum(np.concatenate([pmax[:1], pmax]), np.concatenate([pmax, pmax[-1:]]))
-    with np.errstate(divide="ignore"):
-        x_v = np.where(pm > 0, (v / pm) ** 2, np.inf)
-    mvc = speed**2 * x_v
-    mvc[:-1] = np.minimum(mvc[:-1], _curvature_mvc(ns, a, limits.per_axis))
-    mvc[1:] = np.minimum(mvc[1:], _curvature_mvc(ne, a, limits.per_axis))
-    z = _scan(fine.arc_length(nodes=4), ts, ns, te, ne, mvc, a, limits.per_axis)
+_GAUSS4_X, _GAUSS4_W = np.polynomial.legendre.leggauss(4)
+
+
+@njit(cache=True)
+def _frame(d1, d2, scale, t_out, k_out):
+    """Unit tangent and curvature vector from P', P'' into t_out, k_out; returns |P'| (0 where
+    the path rests in u: then the tangent is P''/|P''|, the direction it leaves in)."""
+    n1 = np.sqrt(d1[0] ** 2 + d1[1] ** 2 + d1[2] ** 2)
+    if n1 > 1e-9 * scale:
+        dot = 0.0
+        for i in range(3):
+            t_out[i] = d1[i] / n1
+            dot += d2[i] * t_out[i]
+        for i in range(3):
+            k_out[i] = (d2[i] - dot * t_out[i]) / (n1 * n1)
+        return n1
+    n2 = np.sqrt(d2[0] ** 2 + d2[1] ** 2 + d2[2] ** 2)
+    for i in range(3):
+        t_out[i] = d2[i] / n2 if n2 > 0 else 0.0
+        k_out[i] = 0.0
+    return 0.0
+
+
+@njit(cache=True)
+def _curvature_bound(k, a, per_axis):
+    """Largest speed^2 at which a constant speed keeps |a| <= a_max there (v^2 kappa <= a)."""
+    if per_axis:
+        kk = max(abs(k[0]), abs(k[1]), abs(k[2]))
+    else:
+        kk = np.sqrt(k[0] ** 2 + k[1] ** 2 + k[2] ** 2)
+    return a / kk if kk > 0 else np.inf
+
+
+@njit(cache=True)
+def _profile_kernel(params, coeffs, v, a, per_axis, gx, gw):
+    """The time-optimal x = u'^2 at the grid points and u'' per interval (see :func:`_profile`)."""
+    m = coeffs.shape[0]
+    du = np.empty(m)
+    d1s, d2s, d1e, d2e = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    scale = 1e-300
+    for j in range(m):
+        du[j] = params[j + 1] - params[j]
+        h = du[j]
+        for i in range(3):
+            c1, c2, c3 = coeffs[j, 1, i], coeffs[j, 2, i], coeffs[j, 3, i]
+            d1s[j, i] = c1
+            d2s[j, i] = 2.0 * c2
+            d1e[j, i] = c1 + h * (2.0 * c2 + 3.0 * h * c3)
+            d2e[j, i] = 2.0 * c2 + 6.0 * h * c3
+        scale = max(scale, np.sqrt(d1s[j, 0] ** 2 + d1s[j, 1] ** 2 + d1s[j, 2] ** 2))
+    ts, ns, te, ne = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    speed = np.empty(m + 1)
+    pmax = np.empty(m)
+    ds = np.empty(m)
+    n2 = np.zeros(m + 1)
+    roots = np.empty(3)
+    for j in range(m):
+        speed[j] = _frame(d1s[j], d2s[j], scale, ts[j], ns[j])
+        end = _frame(d1e[j], d2e[j], scale, te[j], ne[j])
+        if j == m - 1:
+            speed[m] = end
+        h = du[j]
+        # the exact max over the interval of |P'| (norm: ends and roots of P'.P''; per axis:
+        # ends and the vertex of each quadratic P'_k)
+        best = 0.0
+        if per_axis:
+            for i in range(3):
+                c1, c2, c3 = coeffs[j, 1, i], coeffs[j, 2, i], coeffs[j, 3, i]
+                best = max(best, abs(c1), abs(d1e[j, i]))
+                if c3 != 0.0:
+                    tv = -c2 / (3.0 * c3)
+                    if 0.0 < tv < h:
+                        best = max(best, abs(c1 + tv * (2.0 * c2 + 3.0 * tv * c3)))
+        else:
+            c11 = c12 = c13 = c22 = c23 = c33 = 0.0
+            for i in range(3):
+                x1, x2, x3 = coeffs[j, 1, i], coeffs[j, 2, i], coeffs[j, 3, i]
+                c11 += x1 * x1
+                c12 += x1 * x2
+                c13 += x1 * x3
+                c22 += x2 * x2
+                c23 += x2 * x3
+                c33 += x3 * x3
+            _cubic_roots3(9.0 * c33, 9.0 * c23, 3.0 * c13 + 2.0 * c22, c12, h, roots)
+            for k in range(5):
+                t = 0.0 if k == 0 else (h if k == 1 else roots[k - 2])
+                p, q, r = 1.0, 2.0 * t, 3.0 * t * t
+                best = max(best, p * p * c11 + q * q * c22 + r * r * c33
+                           + 2.0 * (p * q * c12 + p * r * c13 + q * r * c23))
+            best = np.sqrt(max(best, 0.0))
+        pmax[j] = best
+        # arc length by 4-point Gauss-Legendre (|P'| is the root of a quartic)
+        acc = 0.0
+        for g in range(gx.shape[0]):
+            t = 0.5 * (gx[g] + 1.0) * h
+            sq = 0.0
+            for i in range(3):
+                c1, c2, c3 = coeffs[j, 1, i], coeffs[j, 2, i], coeffs[j, 3, i]
+                vv = c1 + t * (2.0 * c2 + 3.0 * t * c3)
+                sq += vv * vv
+            acc += gw[g] * np.sqrt(sq)
+        ds[j] = 0.5 * h * acc
+        # |P''| bound at both ends, for the points where the path rests in u
+        if per_axis:
+            ns2 = max(abs(d2s[j, 0]), abs(d2s[j, 1]), abs(d2s[j, 2]))
+            ne2 = max(abs(d2e[j, 0]), abs(d2e[j, 1]), abs(d2e[j, 2]))
+        else:
+            ns2 = np.sqrt(d2s[j, 0] ** 2 + d2s[j, 1] ** 2 + d2s[j, 2] ** 2)
+            ne2 = np.sqrt(d2e[j, 0] ** 2 + d2e[j, 1] ** 2 + d2e[j, 2] ** 2)
+        n2[j] = max(n2[j], ns2)
+        n2[j + 1] = max(n2[j + 1], ne2)
+    # speed^2 bound at the grid points: v with the exact max of |P'| over both neighbours, and
+    # the curvature bound from both sides
+    mvc = np.empty(m + 1)
+    x_v = np.empty(m + 1)
+    for j in range(m + 1):
+        pm = max(pmax[max(j - 1, 0)], pmax[min(j, m - 1)])
+        x_v[j] = (v / pm) ** 2 if pm > 0 else np.inf
+        mvc[j] = speed[j] ** 2 * x_v[j]
+        if j < m:
+            mvc[j] = min(mvc[j], _curvature_bound(ns[j], a, per_axis))
+        if j > 0:
+            mvc[j] = min(mvc[j], _curvature_bound(ne[j - 1], a, per_axis))
+    z = _scan(ds, ts, ns, te, ne, mvc, a, per_axis)
     # back to x = u'^2; where P' = 0 (open ends, hairpins) the speed is 0 and x is bounded by
     # |P'' x| <= a instead
-    if limits.per_axis:
-        n2 = np.maximum(np.abs(np.concatenate([d2s, d2e[-1:]])).max(axis=1),
-                        np.abs(np.concatenate([d2s[:1], d2e])).max(axis=1))
-    else:
-        n2 = np.maximum(np.concatenate([np.linalg.norm(d2s, axis=1), [0.0]]),
-                        np.concatenate([[0.0], np.linalg.norm(d2e, axis=1)]))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x = np.where(speed > 0, z / speed**2, np.minimum(np.where(n2 > 0, a / n2, np.inf), x_v))
+    x = np.empty(m + 1)
+    for j in range(m + 1):
+        if speed[j] > 0:
+            x[j] = z[j] / speed[j] ** 2
+        else:
+            x[j] = min(a / n2[j] if n2[j] > 0 else np.inf, x_v[j])
+    w = np.empty(m)
+    for j in range(m):
+        w[j] = (x[j + 1] - x[j]) / (2.0 * du[j])
+    return x, w
+
+
+def _profile(fine: CatmullRom, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
+    """The time-optimal x = u'^2 at the grid points ``fine.params`` and u'' per interval.
+
+    One compiled pass over the grid: the interval geometry (tangent, curvature vector, exact
+    max speed, arc length), the speed^2 bounds, the forward-backward scan and the way back to
+    x. (The same in numpy took ~5 ms for 2000 intervals, mostly per-call overhead.)
+    """
+    x, w = _profile_kernel(fine.params, fine.coeffs, float(limits.v_max), float(limits.a_max),
+                           bool(limits.per_axis), _GAUSS4_X, _GAUSS4_W)
     if not np.all(np.isfinite(x)):
         bad = int(np.flatnonzero(~np.isfinite(x))[0])
         raise LimitError(f"no finite speed bound at path parameter u = {fine.params[bad]:.6g}")
-    return x, np.diff(x) / (2.0 * du)
+    return x, w
 
 
 def phase_plane(spline: CatmullRom, limits: Limits, *, rest: bool = True,
