@@ -263,33 +263,38 @@ def _cubic_roots3(a, b, c, d, hi, out):
 
 
 @njit(cache=True)
+def segment_max_speed(c, h, roots):
+    """Exact max of |P'(tau)| over [0, h] for one cubic segment ``c`` (4, 3): the ends and the
+    real roots of P'.P'' (``roots``: scratch of shape (3,))."""
+    # P'.P''/2 = c1.c2 + (3 c1.c3 + 2 c2.c2) tau + 9 c2.c3 tau^2 + 9 c3.c3 tau^3, from the
+    # Gram entries of c1, c2, c3
+    c11 = c12 = c13 = c22 = c23 = c33 = 0.0
+    for d in range(3):
+        x1, x2, x3 = c[1, d], c[2, d], c[3, d]
+        c11 += x1 * x1
+        c12 += x1 * x2
+        c13 += x1 * x3
+        c22 += x2 * x2
+        c23 += x2 * x3
+        c33 += x3 * x3
+    _cubic_roots3(9.0 * c33, 9.0 * c23, 3.0 * c13 + 2.0 * c22, c12, h, roots)
+    best = 0.0
+    for k in range(5):
+        t = 0.0 if k == 0 else (h if k == 1 else roots[k - 2])
+        p, q, r = 1.0, 2.0 * t, 3.0 * t * t  # |p c1 + q c2 + r c3|^2
+        best = max(best, p * p * c11 + q * q * c22 + r * r * c33
+                   + 2.0 * (p * q * c12 + p * r * c13 + q * r * c23))
+    return np.sqrt(max(best, 0.0))
+
+
+@njit(cache=True)
 def _max_speed(params, coeffs):
-    """Exact max of |P'| per segment: ends and the roots of P'.P'' (compiled, one pass)."""
+    """Exact max of |P'| per segment (compiled, one pass)."""
     s = coeffs.shape[0]
     out = np.empty(s)
     roots = np.empty(3)
     for i in range(s):
-        hi = params[i + 1] - params[i]
-        # P'.P''/2 = c1.c2 + (3 c1.c3 + 2 c2.c2) tau + 9 c2.c3 tau^2 + 9 c3.c3 tau^3
-        c11 = c12 = c13 = c22 = c23 = c33 = 0.0
-        for d in range(3):
-            x1, x2, x3 = coeffs[i, 1, d], coeffs[i, 2, d], coeffs[i, 3, d]
-            c11 += x1 * x1
-            c12 += x1 * x2
-            c13 += x1 * x3
-            c22 += x2 * x2
-            c23 += x2 * x3
-            c33 += x3 * x3
-        _cubic_roots3(9.0 * c33, 9.0 * c23, 3.0 * c13 + 2.0 * c22, c12, hi, roots)
-        best = 0.0
-        for k in range(5):
-            t = 0.0 if k == 0 else (hi if k == 1 else roots[k - 2])
-            # |c1 + 2 c2 t + 3 c3 t^2|^2 from the Gram entries
-            a, b, c = 1.0, 2.0 * t, 3.0 * t * t
-            v2 = (a * a * c11 + b * b * c22 + c * c * c33
-                  + 2.0 * (a * b * c12 + a * c * c13 + b * c * c23))
-            best = max(best, v2)
-        out[i] = np.sqrt(max(best, 0.0))
+        out[i] = segment_max_speed(coeffs[i], params[i + 1] - params[i], roots)
     return out
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from .errors import LimitError
-from .spline import CatmullRom, _cubic_roots3
+from .spline import CatmullRom, _cubic_roots3, segment_max_speed
 
 __all__ = ["Limits", "UniformScale", "PhasePlane", "uniform_scale_factor", "phase_plane"]
 
@@ -334,22 +334,7 @@ def _profile_kernel(params, coeffs, v, a, per_axis, gx, gw):
                     if 0.0 < tv < h:
                         best = max(best, abs(c1 + tv * (2.0 * c2 + 3.0 * tv * c3)))
         else:
-            c11 = c12 = c13 = c22 = c23 = c33 = 0.0
-            for i in range(3):
-                x1, x2, x3 = coeffs[j, 1, i], coeffs[j, 2, i], coeffs[j, 3, i]
-                c11 += x1 * x1
-                c12 += x1 * x2
-                c13 += x1 * x3
-                c22 += x2 * x2
-                c23 += x2 * x3
-                c33 += x3 * x3
-            _cubic_roots3(9.0 * c33, 9.0 * c23, 3.0 * c13 + 2.0 * c22, c12, h, roots)
-            for k in range(5):
-                t = 0.0 if k == 0 else (h if k == 1 else roots[k - 2])
-                p, q, r = 1.0, 2.0 * t, 3.0 * t * t
-                best = max(best, p * p * c11 + q * q * c22 + r * r * c33
-                           + 2.0 * (p * q * c12 + p * r * c13 + q * r * c23))
-            best = np.sqrt(max(best, 0.0))
+            best = segment_max_speed(coeffs[j], h, roots)
         pmax[j] = best
         # arc length by 4-point Gauss-Legendre (|P'| is the root of a quartic)
         acc = 0.0
