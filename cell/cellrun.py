@@ -12,6 +12,7 @@ scanner noise from the sample's seed, knots at 169 / 85 / 43, a full cycle, and 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import logging
@@ -183,40 +184,32 @@ class CellResult:
 
 
 class _Stages:
-    """Runs named stages in order, timing each and reporting progress."""
+    """Runs named stages in order, timing each and reporting progress; a CellError raised in a
+    stage is re-raised with the stage's name in front."""
 
     def __init__(self, progress: bool):
+        from tqdm import tqdm
+
         self.timings: dict[str, float] = {}
-        self.bar = None
-        if progress:
-            from tqdm import tqdm
+        self.bar = tqdm(total=len(STAGES), desc="cell", unit="stage", leave=False,
+                        disable=not progress)
 
-            self.bar = tqdm(total=len(STAGES), desc="cell", unit="stage", leave=False)
-
+    @contextlib.contextmanager
     def __call__(self, name: str):
-        stages = self
-
-        class _Stage:
-            def __enter__(self):
-                if stages.bar is not None:
-                    stages.bar.set_description(f"cell: {name}")
-                self.t0 = time.perf_counter()
-
-            def __exit__(self, kind, exc, tb):
-                stages.timings[name] = time.perf_counter() - self.t0
-                if exc is not None:
-                    if isinstance(exc, CellError) and not str(exc).startswith("stage "):
-                        raise type(exc)(f"stage {name!r} failed: {exc}") from exc
-                    return False
-                if stages.bar is not None:
-                    stages.bar.update()
-                return False
-
-        return _Stage()
+        self.bar.set_description(f"cell: {name}")
+        t0 = time.perf_counter()
+        try:
+            yield
+        except CellError as exc:
+            if str(exc).startswith("stage "):
+                raise
+            raise type(exc)(f"stage {name!r} failed: {exc}") from exc
+        finally:
+            self.timings[name] = time.perf_counter() - t0
+        self.bar.update()
 
     def close(self):
-        if self.bar is not None:
-            self.bar.close()
+        self.bar.close()
 
 
 def _make_sole(settings: RunSettings, rng: np.random.Generator):
@@ -253,9 +246,10 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
     from .dispenser import Dispenser
     from .planner import plan, plot_trajectory
     from .quality import measure_deposit, plot_bead_profile, render_bead_top_view
-    from .rim import RimSettings, extract_rim, inset_rim
+    from .rim import RimSettings, extract_rim, inset_rim, resample_loop
     from .robot import check_reach, execute, load_station, offset_along_tool, solve_ik, tool_rotations
     from .scanner import scan_body
+    from .sole import loop_length
     from .world import World
 
     if not isinstance(settings, RunSettings):
@@ -353,7 +347,8 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
                     path_sole, normals_s, inward_s = sole.glue_path, sole.glue_normal, sole.glue_inward
                     reference = "true glue path"
                 else:  # a user mesh without ground truth: judge against the scanned knots
-                    path_sole = _dense_loop(pose.to_sole(knots.positions))
+                    loop = pose.to_sole(knots.positions)  # resampled every ~0.5 mm
+                    path_sole = resample_loop(loop, int(np.ceil(loop_length(loop) / 0.5)))
                     normals_s = inward_s = None
                     reference = "scanned knots (no ground truth for this mesh)"
                 report = measure_deposit(deposit, path_sole, surface_normals=normals_s,
@@ -404,25 +399,10 @@ def _default_urdf():
 
 def _knot_error(knots_belt: np.ndarray, truth_belt: np.ndarray) -> dict:
     """Distance from each knot to the true glue path (a dense closed polyline), mm."""
-    a = truth_belt
-    b = np.roll(truth_belt, -1, axis=0)
-    d = b - a
-    best = np.full(len(knots_belt), np.inf)
-    for chunk in np.array_split(np.arange(len(a)), max(1, len(a) // 256)):
-        p = knots_belt[:, None, :] - a[chunk][None]
-        u = np.clip(np.einsum("kij,ij->ki", p, d[chunk]) / np.einsum("ij,ij->i", d[chunk], d[chunk]),
-                    0.0, 1.0)
-        dist = np.linalg.norm(p - u[..., None] * d[chunk][None], axis=2).min(axis=1)
-        best = np.minimum(best, dist)
-    return {"error_mean_mm": float(best.mean()), "error_max_mm": float(best.max())}
+    from .rim import distance_to_loop
 
-
-def _dense_loop(points: np.ndarray, spacing: float = 0.5) -> np.ndarray:
-    """A closed polyline resampled every ``spacing`` mm."""
-    closed = np.vstack([points, points[:1]])
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
-    q = np.arange(0.0, s[-1], spacing)
-    return np.column_stack([np.interp(q, s, closed[:, k]) for k in range(3)])
+    d = distance_to_loop(knots_belt, truth_belt)
+    return {"error_mean_mm": float(d.mean()), "error_max_mm": float(d.max())}
 
 
 def _write_tracking(path: Path, log) -> Path:

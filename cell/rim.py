@@ -52,6 +52,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from .errors import InputError, RimError, ScanError
+from .sole import loop_length
 
 __all__ = [
     "RimSettings",
@@ -159,11 +160,6 @@ class Rim:
 
 
 # -- closed polylines -------------------------------------------------------------------------
-def loop_length(points: np.ndarray) -> float:
-    """Length in [mm] of the closed polyline through (M, D) points, closing segment included."""
-    return float(np.linalg.norm(np.roll(points, -1, axis=0) - points, axis=1).sum())
-
-
 def resample_loop(points: np.ndarray, n: int, start_mm: float = 0.0) -> np.ndarray:
     """Resample a closed polyline to ``n`` points equally spaced in arc length.
 
