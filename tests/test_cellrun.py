@@ -74,7 +74,9 @@ def test_cycle_writes_a_complete_run_folder(cycle):
     assert h["jerk_max_mm_s3"] == pytest.approx(cycle.trajectory.max_jerk()) and h["jerk_max_mm_s3"] > 0
     assert h["acceleration_step_max_mm_s2"] > 0  # the C1 path's acceleration steps at knots
     assert h["width_mean_mm"] == bead["width_mm"]["mean"] and h["seam_extent_mm"] is not None
-    assert h["width_max_deviation_all_mm"] >= h["width_max_deviation_mm"] - 1e-12
+    # the away-from-seam bins are a subset of all bins: their extremes lie within all bins' range
+    every, away = bead["width_all_bins_mm"], bead["width_mm"]
+    assert every["min"] <= away["min"] + 1e-12 and every["max"] >= away["max"] - 1e-12
     # the seam is knot 0, where the cycle starts, on the path near its start (the heel)
     assert min(bead["seam"]["s_mm"], bead["path_length_mm"] - bead["seam"]["s_mm"]) < 10.0
     assert "seam" in report
