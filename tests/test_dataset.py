@@ -471,22 +471,20 @@ def test_sample_function_declaration():
 
 @pytest.mark.slow
 def test_real_cell_samples_are_deterministic_across_worker_counts(tmp_path):
-    """The default sample (a full random cell cycle) on 2 workers, and one sample remade alone
-    in this process: byte-identical files, and the index rows carry the headline numbers."""
+    """The default sample (a full random cell cycle, compact) on 2 workers (one OpenMP thread
+    each), and one sample remade in this process: byte-identical files, and the index rows carry
+    the headline numbers."""
     two = generate_dataset(2, tmp_path / "two", seed=5, workers=2, progress=False)
-    assert (two.done, two.failed, two.sample_format) == (2, 0, "run")
+    assert (two.done, two.failed, two.sample_format) == (2, 0, "npz")
     rows = read_index(tmp_path / "two")
     for r in rows:
         assert r["status"] == "done" and r["coverage"] > 0.95 and r["knot_error_max_mm"] < 1.0
         assert r["side"] in ("left", "right") and 35 <= r["size_eu"] <= 48
-    files = tree(tmp_path / "two")
-    for name in ("run/cloud.ply", "run/knots.csv", "run/knots_169.csv", "run/knots_43.csv",
-                 "run/trajectory.csv", "run/bead.json", "run/bead_top.png", "run/sole.stl"):
-        assert any(k.endswith(name) for k in files), name
+        assert r["pid"] != os.getpid() and 0 < r["size_bytes"] <= 2_000_000
     one = generate_dataset(1, tmp_path / "one", seed=5, workers=1, progress=False)
     assert one.done == 1
-    for k, v in tree(tmp_path / "one").items():
-        assert files[k] == v, k
+    assert tree(tmp_path / "one") == {k: v for k, v in tree(tmp_path / "two").items()
+                                      if k == "000000.npz"}
     assert verify(tmp_path / "two").ok
 
 
