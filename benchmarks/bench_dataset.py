@@ -191,6 +191,7 @@ def main(argv=None) -> int:
     parser.add_argument("--stage-seeds", type=int, default=8, help="samples timed stage by stage")
     parser.add_argument("--seed", type=int, default=0, help="dataset seed")
     parser.add_argument("--against", metavar="DIR", help="also time the stages in this checkout")
+    parser.add_argument("--no-stages", action="store_true", help="skip the per-stage part")
     parser.add_argument("--index-rows", type=int, metavar="N",
                         help="measure the index's cost for N samples instead")
     args = parser.parse_args(argv)
@@ -199,6 +200,13 @@ def main(argv=None) -> int:
     fn, kwargs = sample_function()
     print(f"sample function: {fn}; {os.cpu_count()} CPUs here, shared with other jobs; {load()}")
 
+    if not args.no_stages:
+        stages(args)
+    return throughput(args, fn, kwargs)
+
+
+def stages(args) -> None:
+    """Part 1: per-stage CPU on one core (and in an earlier checkout)."""
     seeds = [sample_seed(args.seed, i) for i in range(args.stage_seeds)]
     trees = {"now": None, **({"before": args.against} if args.against else {})}
     med = {name: stage_times(seeds, tree) for name, tree in trees.items()}
@@ -213,6 +221,9 @@ def main(argv=None) -> int:
     cycle = med["now"]["cycle"]
     print(f"  cycle (sole -> bead) {cycle:.2f} s: target <= 1.5 s {'met' if cycle <= 1.5 else 'NOT met'}")
 
+
+def throughput(args, fn: str, kwargs: dict) -> int:
+    """Parts 2 and 3: samples per minute (npz on 1 and 2 workers, run format on 1) and sizes."""
     with tempfile.TemporaryDirectory() as tmp:
         generate_dataset(1, Path(tmp) / "warm", seed=args.seed, workers=1, sample_fn=fn,
                          sample_kwargs=kwargs, progress=False)
