@@ -127,7 +127,8 @@ def stage_table(rows: list[dict]) -> str:
     """Median seconds per stage (and per sample) of the done rows."""
     stages = sorted({k for r in rows for k in r if k.startswith("timings_s.") and r[k] is not None})
     cells = [f"{s.removeprefix('timings_s.')} {np.median([r[s] for r in rows]) * 1e3:.0f}" for s in stages]
-    cells.append(f"whole sample {np.median([r['wall_s'] for r in rows]) * 1e3:.0f}")
+    cells.append(f"whole sample {np.median([r['wall_s'] for r in rows]) * 1e3:.0f} (CPU "
+                 f"{np.median([r['cpu_s'] for r in rows]) * 1e3:.0f})")
     return "wall ms: " + ", ".join(cells)
 
 
@@ -227,7 +228,7 @@ def throughput(args, fn: str, kwargs: dict) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         generate_dataset(1, Path(tmp) / "warm", seed=args.seed, workers=1, sample_fn=fn,
                          sample_kwargs=kwargs, progress=False)
-        rate, steady, sizes = {}, {}, []
+        rate, steady, cpu, sizes = {}, {}, {}, []
         runs = [("npz", 1, args.n), ("npz", 2, args.n), ("run", 1, args.n_run)]
         print(f"\nthroughput ({load()}):")
         for fmt, workers, n in runs:
@@ -242,6 +243,7 @@ def throughput(args, fn: str, kwargs: dict) -> int:
                 sizes = [r["size_bytes"] for r in rows]
             key = (fmt, workers)
             rate[key], steady[key] = res.samples_per_min, steady_rate(rows, workers)
+            cpu[key] = float(np.median([r["cpu_s"] for r in rows]))
             print(f"  {fmt}, {workers} worker{'s' * (workers > 1)}: {n} samples in {res.wall_s:.1f} s = "
                   f"{rate[key]:.1f} samples/min ({steady[key]:.1f} once started); {stage_table(rows)}")
         print(f"  ({load()})")
@@ -252,6 +254,12 @@ def throughput(args, fn: str, kwargs: dict) -> int:
     print(f"scaling 2 workers / 1 worker: {rate['npz', 2] / rate['npz', 1]:.2f}x overall, {scale:.2f}x "
           f"once started, target >= 1.9x {'met' if scale >= 1.9 else 'NOT met'} (ideal 2.00x on 2 "
           f"free cores)")
+    # What the CPU figures say, whatever else runs: a worker makes 60 / cpu_s samples a minute on
+    # a core of its own; 2 workers on 2 free cores, each its own CPU per sample.
+    free = 60.0 * 2 / cpu["npz", 2]
+    print(f"CPU per sample: 1 worker {cpu['npz', 1]:.2f} s, 2 workers {cpu['npz', 2]:.2f} s each: on 2 "
+          f"free cores {free:.0f} samples/min once started, {2 * cpu['npz', 1] / cpu['npz', 2]:.2f}x "
+          f"1 worker")
     mb = np.array(sizes) / 1e6
     print(f"size per sample: mean {mb.mean():.2f} MB, largest {mb.max():.2f} MB of {len(mb)}, target "
           f"<= 2 MB {'met' if mb.max() <= 2 else 'NOT met'}")

@@ -40,7 +40,7 @@ __all__ = ["RUN_KEYS", "RESERVED", "resolve_fn", "run_sample", "local_results", 
 
 logger = logging.getLogger(__name__)
 
-RUN_KEYS = ("wall_s", "host", "pid", "node_id", "node_ip", "finished_utc")
+RUN_KEYS = ("wall_s", "cpu_s", "host", "pid", "node_id", "node_ip", "finished_utc")
 RESERVED = {"index", "seed", "status", "error", "file", "size_bytes", "sha256", *RUN_KEYS, "timings_s",
             "arrays"}
 
@@ -83,7 +83,7 @@ def run_sample(fn_path: str, kwargs: dict, fmt: str, index: int, seed: int, work
     Any exception of the sample function becomes a ``failed`` row: one bad sample never stops
     the run.
     """
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     row = {"index": index, "seed": seed, "status": "failed", "error": None}
     root = work_root if os.path.isdir(work_root) else None  # a remote Ray node: system temp
     try:
@@ -107,7 +107,8 @@ def run_sample(fn_path: str, kwargs: dict, fmt: str, index: int, seed: int, work
         row.update(status="done", fields=fields, timings_s=timings)
     except Exception as exc:
         row.update(error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
-    row.update(wall_s=time.perf_counter() - start, host=socket.gethostname(), pid=os.getpid(),
+    row.update(wall_s=time.perf_counter() - start, cpu_s=time.process_time() - cpu,
+               host=socket.gethostname(), pid=os.getpid(),
                finished_utc=utc_now())
     return row
 

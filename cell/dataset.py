@@ -136,6 +136,7 @@ INDEX_SCHEMA = {
     "sha256": "str | null: of the .npz file, or of the run folder's sample.json (which lists "
               "each file's size and sha256)",
     "wall_s": "float | null: time the worker spent on the sample [s]",
+    "cpu_s": "float | null: CPU time of the worker process during the sample, all its threads [s]",
     "host": "str | null: host name of the worker that made the sample",
     "pid": "int | null: process id of that worker",
     "node_id": "str | null: the Ray node that made the sample (hex id; null on the local backend)",
@@ -902,8 +903,8 @@ def _table(rows: list[dict]):
 
     fixed = {"index": pa.int64(), "seed": pa.int64(), "status": pa.string(), "error": pa.string(),
              "file": pa.string(), "size_bytes": pa.int64(), "sha256": pa.string(),
-             "wall_s": pa.float64(), "host": pa.string(), "pid": pa.int64(), "node_id": pa.string(),
-             "node_ip": pa.string(), "finished_utc": pa.string()}
+             "wall_s": pa.float64(), "cpu_s": pa.float64(), "host": pa.string(), "pid": pa.int64(),
+             "node_id": pa.string(), "node_ip": pa.string(), "finished_utc": pa.string()}
     names = list(dict.fromkeys(k for r in rows for k in r if k not in fixed))
     timings = sorted(k for k in names if k.startswith("timings_s."))
     columns = {}

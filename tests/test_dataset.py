@@ -40,7 +40,7 @@ from cell.errors import CellError, InputError, LimitError
 
 TESTS = Path(__file__).parent
 ROOT = TESTS.parent
-RUN_KEYS = ("wall_s", "host", "pid", "node_id", "node_ip", "finished_utc")
+RUN_KEYS = ("wall_s", "cpu_s", "host", "pid", "node_id", "node_ip", "finished_utc")
 # Subprocesses and Ray workers import dataset_samples through this.
 PYTHONPATH = os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")]))
 
@@ -106,7 +106,7 @@ def test_index_rows_and_sample_alone(reference, tmp_path):
         assert r["n_knots"] == 12 and r["duration_s"] > 0 and r["length_mm"] > 200
         assert {k for k in r if k.startswith("timings_s.")} == {"timings_s.knots", "timings_s.plan",
                                                                 "timings_s.write"}
-        assert r["wall_s"] > 0 and r["pid"] == os.getpid()
+        assert r["wall_s"] > 0 and r["cpu_s"] > 0 and r["pid"] == os.getpid()
     # A row's seed remakes its sample alone, byte for byte.
     planner_sample(3, rows[3]["seed"], tmp_path)
     record = json.loads((reference / "samples/000003/sample.json").read_text())
