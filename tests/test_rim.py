@@ -340,3 +340,34 @@ def test_rim_checks_its_arrays():
         Rim(np.zeros((3, 3)), np.zeros((3, 3)), np.ones(3, bool))
     with pytest.raises(InputError, match=r"Rim.measured of shape \(10,\)"):
         Rim(np.zeros((10, 3)), np.zeros((10, 3)), np.ones(9, bool))
+
+
+# -- the glue path's vectorised helpers: the same numbers as what they replaced ------------------
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 400), scale=st.floats(3.0, 120.0))
+def test_inside_is_matplotlib_contains_points(seed, n, scale):
+    """_inside (even-odd scanlines) against matplotlib's Path.contains_points it replaced."""
+    from cell.rim import _inside
+
+    rng = np.random.default_rng(seed)
+    a = np.sort(rng.uniform(0, 2 * np.pi, n))
+    r = scale * rng.uniform(0.3, 1.0, n)
+    xy = np.column_stack([r * np.cos(a), r * np.sin(a)]) + scale + 2.3
+    shape = np.ceil(xy.max(axis=0) + 2).astype(int) + 1
+    cells = np.stack(np.meshgrid(*(np.arange(k) + 0.5 for k in shape), indexing="ij"), -1)
+    expected = Path(xy).contains_points(cells.reshape(-1, 2)).reshape(shape)
+    np.testing.assert_array_equal(_inside(xy, shape), expected)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 30), m=st.integers(2, 40))
+def test_interp_rows_is_np_interp_to_the_last_bit(seed, rows, m):
+    from cell.rim import _interp_rows
+
+    rng = np.random.default_rng(seed)
+    xp = np.cumsum(rng.uniform(0.01, 2.0, (rows, m)), axis=1)
+    fp = rng.normal(0, 5, (rows, m))
+    x = rng.uniform(xp[:, 0] - 1, xp[:, -1] + 1)
+    x[::3] = xp[::3, rng.integers(0, m)]  # on a sample point exactly
+    expected = [np.interp(x[i], xp[i], fp[i]) for i in range(rows)]
+    np.testing.assert_array_equal(_interp_rows(x, xp, fp), expected)

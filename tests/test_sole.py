@@ -245,3 +245,19 @@ def test_cli_sole(tmp_path, capsys):
     assert main(["sole", "--size", "30", "-o", str(tmp_path / "bad")]) == 2
     assert "SoleSpec.size_eu must be in [35, 48], got 30" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_cup_height_from_the_bounded_rim_distance_is_the_full_ones():
+    """The cup edge needs the distance to the rim only within its width: the bounded search
+    make_sole uses gives the same heights as the full distance, to the last bit."""
+    from cell.sole import _Heights, _outline
+
+    spec = SoleSpec(cup_height_mm=3.0, cup_width_mm=6.0)
+    outline = _outline(spec)
+    heights = _Heights(spec, float(outline[0, 0]), float(np.ptp(outline[:, 1])), outline)
+    rng = np.random.default_rng(3)
+    xy = outline[rng.integers(0, len(outline), 4000)] + rng.normal(0, 8.0, (4000, 2))
+    full = heights.rim_tree.query(xy)[0]
+    assert (full < 6.0).mean() > 0.3 and (full > 6.0).mean() > 0.3  # both sides of the width
+    np.testing.assert_array_equal(heights.top(xy[:, 0], xy[:, 1]),
+                                  heights.top(xy[:, 0], xy[:, 1], dist=full))
