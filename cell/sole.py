@@ -19,11 +19,13 @@ one band of quads between the footprint and the top outline, inset by the draft 
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,6 +59,7 @@ SIDES = ("left", "right")
 _N_COLUMNS = 600       # columns heel -> toe: outline vertices every ~0.5 mm
 _N_ROWS = 48           # rows across the top, cosine-clustered at both edges
 _LOOP_SPACING_MM = 0.5  # rim / glue path sampling
+_WATERTIGHT: set[bytes] = set()  # sha256 of generated soles' faces found watertight
 _SPEC_RANGES = {"size_eu": (35, 48), "width_scale": (0.7, 1.3), "arch_depth": (0, 2),
                 "forefoot_mm": (3, 60), "heel_rise_mm": (0, 60), "toe_spring_mm": (0, 30),
                 "draft_deg": (-20, 20), "cup_height_mm": (0, 20), "cup_width_mm": (1, 20)}
@@ -131,7 +134,7 @@ class SoleSpec:
             raise InputError(f"SoleSpec has no field(s) {', '.join(sorted(unknown))}")
         cup = rng.random() < 0.3
         n_bumps = int(rng.integers(0, 6))
-        drawn = dict(
+        drawn: dict[str, Any] = dict(
             size_eu=float(rng.integers(36, 48)),
             side=str(rng.choice(SIDES)),
             width_scale=float(rng.uniform(0.93, 1.07)),
@@ -227,6 +230,10 @@ class Sole:
         with atomic_path(paths["mesh"], force) as tmp:
             trimesh.Trimesh(self.vertices, self.faces, process=False).export(tmp, file_type=fmt)
         if self.has_ground_truth:
+            assert self.rim is not None and self.rim_normal is not None  # the ground truth
+            assert self.rim_inward is not None
+            assert self.glue_path is not None and self.glue_normal is not None
+            assert self.glue_inward is not None
             for key, pts, nrm, inw in (("rim", self.rim, self.rim_normal, self.rim_inward),
                                        ("glue_path", self.glue_path, self.glue_normal,
                                         self.glue_inward)):
@@ -297,6 +304,12 @@ class _Heights:
         self.spec, self.x0, self.length, self.width = spec, x_heel, spec.length_mm, width
         self.rim_tree = cKDTree(_every(rim_xy, 0.1))
 
+    def rim_distance(self, xy):
+        """(N,) distance in the plane to the rim in [mm], inf beyond the cup's width (where the
+        cup adds nothing): a bounded k-d tree search, 10-20x faster than the full one on the
+        top grid, most of which lies far from the rim (61 of the sole's 120 ms)."""
+        return self.rim_tree.query(xy, distance_upper_bound=self.spec.cup_width_mm)[0]
+
     def bottom(self, x):
         u = np.clip((np.asarray(x) - self.x0) / self.length, 0.0, 1.0)
         return self.spec.toe_spring_mm * np.clip((u - 0.7) / 0.3, 0.0, 1.0) ** 2
@@ -310,8 +323,7 @@ class _Heights:
         z = self.bottom(x) + s.forefoot_mm + s.heel_rise_mm * (1.0 - w * w * (3 - 2 * w))
         if s.cup_height_mm > 0:
             if dist is None:
-                dist = self.rim_tree.query(np.column_stack([x.ravel(), y.ravel()]))[0]
-                dist = dist.reshape(x.shape)
+                dist = self.rim_distance(np.column_stack([x.ravel(), y.ravel()])).reshape(x.shape)
             c = np.clip(1.0 - np.asarray(dist) / s.cup_width_mm, 0.0, 1.0)
             z = z + s.cup_height_mm * c * c * (3 - 2 * c)
         for bx, by, h, r in s.bumps:
@@ -367,7 +379,8 @@ def make_sole(spec: SoleSpec = SoleSpec(), *, margin_mm: float = 0.0) -> Sole:
     cols = lat_t[1:n, None, :] + v[None, :, None] * (med_t[1:n] - lat_t[1:n])[:, None, :]
     grid_xy = np.vstack([lat_t[:1], cols.reshape(-1, 2), lat_t[n:n + 1]])
     dist = np.zeros((n - 1, r + 1))
-    dist[:, 1:r] = heights.rim_tree.query(cols[:, 1:r].reshape(-1, 2))[0].reshape(n - 1, r - 1)
+    if spec.cup_height_mm > 0:  # only the cup edge needs the distance to the rim
+        dist[:, 1:r] = heights.rim_distance(cols[:, 1:r].reshape(-1, 2)).reshape(n - 1, r - 1)
     grid_z = heights.top(grid_xy[:, 0], grid_xy[:, 1],
                          dist=np.r_[0.0, dist.ravel(), 0.0])
     top_v = np.column_stack([grid_xy, grid_z])
@@ -377,8 +390,7 @@ def make_sole(spec: SoleSpec = SoleSpec(), *, margin_mm: float = 0.0) -> Sole:
         return np.where(j == 0, 0, np.where(j == n, 1 + (n - 1) * (r + 1), 1 + (j - 1) * (r + 1) + k))
 
     ring_top = np.r_[g(np.arange(n + 1), 0), g(np.arange(n - 1, 0, -1), r)]  # top ring ids, CCW
-    j, k = np.meshgrid(np.arange(1, n - 1), np.arange(r), indexing="ij")
-    j, k = j.ravel(), k.ravel()
+    j, k = (x.ravel() for x in np.meshgrid(np.arange(1, n - 1), np.arange(r), indexing="ij"))
     a, b, c, d = g(j, k), g(j + 1, k), g(j + 1, k + 1), g(j, k + 1)
     kk = np.arange(r)
     top_f = np.vstack([np.column_stack([a, b, c]), np.column_stack([a, c, d]),
@@ -428,7 +440,12 @@ def make_sole(spec: SoleSpec = SoleSpec(), *, margin_mm: float = 0.0) -> Sole:
             for a in (rim, rim_normal, rim_inward, glue, glue_normal, glue_inward))
     sole = Sole(vertices, faces, rim, rim_inward, rim_normal, glue, glue_inward, glue_normal,
                 float(margin_mm), spec)
-    _check_watertight(vertices, faces, f"generated sole {spec}")
+    # Watertightness depends on the faces alone (trimesh, process=False), and every generated
+    # sole of one side has the same faces: check each topology once per process (20 ms a sole).
+    key = hashlib.sha256(faces.tobytes()).digest()
+    if key not in _WATERTIGHT:
+        _check_watertight(vertices, faces, f"generated sole {spec}")
+        _WATERTIGHT.add(key)
     logger.debug("made sole %s: %d vertices, %d faces, rim %.1f mm", spec, len(vertices),
                  len(faces), loop_length(rim))
     return sole
@@ -571,6 +588,7 @@ def plot_sole(sole: Sole, path: str | os.PathLike, *, force: bool = False) -> Pa
     tpc = ax.tripcolor(v[:, 0], v[:, 1], top, v[:, 2], shading="gouraud", cmap="viridis")
     fig.colorbar(tpc, ax=ax, label="z [mm]", shrink=0.8)
     if sole.has_ground_truth:
+        assert sole.rim is not None and sole.glue_path is not None  # the ground truth
         for loop, style, label in ((sole.rim, "r-", "rim"), (sole.glue_path, "w--", "glue path")):
             closed = np.vstack([loop, loop[:1]])
             ax.plot(closed[:, 0], closed[:, 1], style, lw=1.2, label=label)
