@@ -19,8 +19,8 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 # public name -> the module of this package that defines it
 _LAZY = {
     **dict.fromkeys(["CellError", "InputError", "KnotError", "LimitError", "MeshError",
-                     "OutputExistsError", "OutputError", "ReachError", "RimError",
-                     "RobotModelError", "ScanError", "SimulationError"], "errors"),
+                     "OutputExistsError", "OutputError", "ReachError", "CollisionError",
+                     "RimError", "RobotModelError", "ScanError", "SimulationError"], "errors"),
     "World": "world",
     **dict.fromkeys(["SoleSpec", "Sole", "make_sole", "load_sole"], "sole"),
     **dict.fromkeys(["ConveyorConfig", "SolePose"], "conveyor"),
@@ -31,6 +31,7 @@ _LAZY = {
     "GlueConfig": "dispenser",
     "BeadReport": "quality",
     **dict.fromkeys(["CellLayout", "load_station"], "station"),
+    "RobotProfile": "profile",
     **dict.fromkeys(["RunSettings", "CellResult", "run_cell", "simulate", "write_run"], "cellrun"),
     **dict.fromkeys(["generate_dataset", "DatasetResult"], "dataset"),
 }

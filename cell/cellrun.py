@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from .checks import check_choice, check_int, check_number
+from .collisions import CollisionCheck, surface_points
 from .conveyor import ConveyorConfig, SolePose
 from .dispenser import GlueConfig
 from .errors import CellError, InputError, OutputExistsError
@@ -84,6 +85,7 @@ class RunSettings:
         bead: bead cross-section model.
         layout: the robot station (where the arm's base stands).
         robot: the arm: URDF, tool link and TCP offset, home, servo gains, joint limits.
+        collisions: the collision check of the arm's path before execution.
     """
 
     seed: int = 0
@@ -114,6 +116,7 @@ class RunSettings:
     bead: BeadModel = field(default_factory=BeadModel)
     layout: CellLayout = field(default_factory=CellLayout)
     robot: RobotProfile = field(default_factory=RobotProfile)
+    collisions: CollisionCheck = field(default_factory=CollisionCheck)
 
     def __post_init__(self):
         """Every setting is checked here, before any stage runs (a bad config costs nothing)."""
@@ -136,7 +139,8 @@ class RunSettings:
             check_number(getattr(self, name), name, low=-60.0, high=60.0)
         for name, cls in (("sole", SoleSpec), ("pose", SolePose), ("scanner", ScannerConfig),
                           ("conveyor", ConveyorConfig), ("glue", GlueConfig), ("bead", BeadModel),
-                          ("layout", CellLayout), ("robot", RobotProfile)):
+                          ("layout", CellLayout), ("robot", RobotProfile),
+                          ("collisions", CollisionCheck)):
             if not isinstance(getattr(self, name), cls):
                 raise InputError(f"{name} must be a {cls.__name__}, got "
                                  f"{type(getattr(self, name)).__name__}")
@@ -293,13 +297,23 @@ def stage_plan(settings: RunSettings, knots_world: np.ndarray):
                 speed=s.speed_mm_s if s.timing == "constant-speed" else None)
 
 
-def stage_ik(world, settings: RunSettings, traj, knots, obstacles: tuple[int, ...]):
-    """Nozzle frames along the trajectory, the arm on its station, IK at the controller rate:
-    ``(Arm, JointTrajectory)``. ``knots`` are the knots (frames) the trajectory passes, world
-    frame; the arm gets no contacts with ``obstacles`` (it is position-controlled)."""
+def stage_ik(world, settings: RunSettings, traj, knots, obstacles, parts=None):
+    """Nozzle frames along the trajectory, the arm on its station, the start configuration (the
+    profile's home, or searched), IK at the controller rate, and the collision check of the
+    joint path: ``(Arm, JointTrajectory, StartPose or None, Clearance or None)``.
+
+    ``knots`` are the knots (frames) the trajectory passes, world frame. ``obstacles`` names
+    the bodies around the arm, ``{"sole": id, "belt": id}`` (a sequence of ids is named
+    ``body <id>``); the arm gets no contacts with them (it is position-controlled), so the
+    collision check is what keeps it out of them. ``parts`` gives points on the surface of the
+    parts the nozzle works on, ``{"sole": (M, 3) world mm}``: those are measured by their points
+    (:mod:`cell.collisions`), not as bodies. Raises CollisionError for a collision.
+    """
     from .arm import check_reach
+    from .collisions import Clearances, check_path
     from .ik import solve_ik
-    from .station import load_station
+    from .startpose import find_start
+    from .station import load_profile
     from .toolframes import offset_along_tool, tool_rotations
 
     s = settings
@@ -311,25 +325,40 @@ def stage_ik(world, settings: RunSettings, traj, knots, obstacles: tuple[int, ..
     rot = tool_rotations(normals, tangents, traj.knot_phase(t), tilt_deg=s.tilt_deg,
                          lead_deg=s.lead_deg)
     tcp = offset_along_tool(pos, rot, s.standoff_mm)
-    arm = load_station(world, s.layout, s.robot.urdf or _default_urdf(), s.robot.tool_link,
-                       home_rad=s.robot.home_rad)
-    for other in obstacles:
+    arm = load_profile(world, s.robot, s.layout)
+    bodies = dict(obstacles) if isinstance(obstacles, dict) else {f"body {b}": b for b in obstacles}
+    for other in bodies.values():
         world.disable_collisions(arm.body, other)
     check_reach(arm, knots.positions, what="knot")
-    return arm, solve_ik(arm, tcp, rot, t_s=t)
+    parts = dict(parts or {})
+    assert arm.mount is not None  # load_profile stands the arm on its stand
+    scene = Clearances(arm, {"stand": arm.mount, **{n: b for n, b in bodies.items()
+                                                    if n not in parts}},
+                       s.collisions, parts=parts, mount="stand")
+    start = None
+    if s.robot.home_rad is None:
+        start = find_start(arm, tcp, rot, clearances=scene)
+    jt = solve_ik(arm, tcp, rot, t_s=t, q0=None if start is None else start.q_rad)
+    clearance = check_path(scene, jt.q_rad) if s.collisions.enabled else None
+    return arm, jt, start, clearance
 
 
 def stage_execute(world, settings: RunSettings, arm, joints, path_length_mm: float, targets,
                   rng: np.random.Generator, *, realtime: bool = False):
-    """The arm runs the joint trajectory while the dispenser lays glue: ``(TrackingLog, Deposit)``."""
+    """The arm runs the joint trajectory, with the profile's servo gains, while the dispenser
+    lays glue: ``(TrackingLog, Deposit, TorqueDemand)`` (the last: the torques the trajectory
+    asks of the motors, by inverse dynamics before it runs)."""
     from .dispenser import Dispenser
-    from .execute import execute
+    from .execute import execute, torque_demand
 
     glue = dataclasses.replace(settings.glue, nominal_speed_mm_s=settings.speed_mm_s)
     dispenser = Dispenser(world, glue, target_bodies=list(targets), rng=rng,
                           duration_s=joints.duration, path_length_mm=path_length_mm)
-    log = execute(world, arm, joints, on_step=dispenser.on_step, realtime=realtime)
-    return log, dispenser.finish()
+    demand = torque_demand(arm, joints)
+    log = execute(world, arm, joints, on_step=dispenser.on_step, realtime=realtime,
+                  position_gain_1_s=settings.robot.position_gain_1_s,
+                  velocity_gain=settings.robot.velocity_gain)
+    return log, dispenser.finish(), demand
 
 
 def stage_bead(settings: RunSettings, sole, pose: SolePose, deposit, knots_belt: np.ndarray):
@@ -428,16 +457,24 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
                           "max_speed_mm_s": traj.max_speed(),
                           "max_acceleration_mm_s2": traj.max_acceleration()}
         with stage("ik"):
-            arm, jt = stage_ik(world, settings, traj, knots_world, (body, belt.body))
+            sole_world = belt.belt_to_world(pose.to_belt(sole.vertices))
+            arm, jt, start, clearance = stage_ik(
+                world, settings, traj, knots_world, {"sole": body, "belt": belt.body},
+                parts={"sole": surface_points(sole_world, sole.faces)})
             st["ik"] = {"samples": len(jt.t_s),
                         "position_residual_max_mm": float(jt.position_residual_mm.max()),
                         "orientation_residual_max_deg": float(jt.orientation_residual_deg.max()),
                         "joint_velocity_ratio": jt.velocity_ratio,
-                        "slowdown": jt.slowdown, "slowed": jt.slowed, "duration_s": jt.duration}
+                        "slowdown": jt.slowdown, "slowed": jt.slowed, "duration_s": jt.duration,
+                        "start": start.to_dict() if start else {"home_rad": list(arm.home_rad)}}
+            if clearance is not None:
+                st["collisions"] = clearance.to_dict()
         with stage("execute"):
-            log, deposit = stage_execute(world, settings, arm, jt, traj.arc_length(), [body],
-                                         rng_glue, realtime=realtime)
+            log, deposit, demand = stage_execute(world, settings, arm, jt, traj.arc_length(),
+                                                 [body], rng_glue, realtime=realtime)
             st["execute"] = {k: v for k, v in log.summary().items() if k != "real_time_factor"}
+            st["execute"]["torque_ratio_max"] = dict(zip(jt.joint_names, demand.ratio.tolist(),
+                                                               strict=True))
             st["glue"] = {"emitted": deposit.emitted_count, "landed": deposit.landed_count,
                           "missed_fraction": deposit.missed_fraction}
         with stage("bead"):
@@ -447,11 +484,8 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
             st["bead"].pop("model", None)
     finally:
         stage.close()
-    warnings = []
-    if jt.slowed:
-        warnings.append(f"re-timed: the joints' velocity limits slowed the plan by "
-                        f"{jt.slowdown:.3f}x (planned {traj.duration:.3f} s, executed "
-                        f"{jt.duration:.3f} s)")
+    warnings = _warnings(settings, traj, jt, clearance, log, deposit)
+    warnings += demand.warnings(jt.joint_names)
     for w in warnings:
         logger.warning(w)
     return CellResult(settings, sole, pose, scan, knots, knot_sets, traj, jt, log, deposit, report,
@@ -505,7 +539,9 @@ def write_run(res: CellResult, out_dir: str | os.PathLike, *, world=None, figure
     files["trajectory"] = res.trajectory.to_csv(out / "trajectory.csv", s.rate_hz)
     files["joints"] = res.joints.to_csv(out / "joints.csv")
     files["tracking"] = _write_tracking(out / "tracking.csv", res.tracking)
-    files["bead"] = res.bead.to_json(out / "bead.json")
+    # the bead's figures and what a user must know about how it was laid
+    files["bead"] = write_json(out / "bead.json", {**res.bead.to_dict(),
+                                                   "warnings": list(res.warnings)})
     files["droplets"] = write_droplets_csv(out / "droplets.csv", res.deposit.points_mm,
                                            res.deposit.land_times_s)
     if replay:
@@ -615,10 +651,38 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
     return dataclasses.replace(res, out_dir=out, files={k: out / p.name for k, p in files.items()})
 
 
-def _default_urdf():
-    from .arm import DEFAULT_URDF
+CHATTER_FRACTION = 0.05
+"""Measured TCP speed off the plan by more than this fraction of the plan's top speed: servo
+chatter (a warning)."""
 
-    return DEFAULT_URDF
+
+def _warnings(settings: RunSettings, traj, jt, clearance, log, deposit) -> list[str]:
+    """One line per thing a user must know about a finished cycle: re-timing, clearances under
+    the warning distance, servo chatter, pump saturation."""
+    from .execute import SPEED_WINDOW_S
+
+    out = []
+    if jt.slowed:
+        out.append(f"re-timed: the joints' velocity limits slowed the plan by {jt.slowdown:.3f}x "
+                   f"(planned {traj.duration:.3f} s, executed {jt.duration:.3f} s)")
+    if clearance is not None:
+        out += clearance.warnings()
+    dev = log.speed_deviation
+    if dev.size and dev.max() > CHATTER_FRACTION:
+        k = int(np.argmax(dev))
+        out.append(f"servo chatter: the measured TCP speed is off the plan by up to "
+                   f"{100 * dev[k]:.0f} % of its top speed at t = {log.t_s[k]:.3f} s "
+                   f"({100 * np.mean(dev > CHATTER_FRACTION):.1f} % of the time over "
+                   f"{100 * CHATTER_FRACTION:.0f} %, speeds averaged over "
+                   f"{1000 * SPEED_WINDOW_S:.0f} ms): try other servo gains "
+                   "(robot.position_gain_1_s, robot.velocity_gain)")
+    under = float(getattr(deposit, "underdosed_length_mm", 0.0))
+    if under > 0:  # reported by dispensers that count it (speed-synchronised flow at its cap)
+        out.append(f"pump saturation: the speed-synchronised flow was held at its cap "
+                   f"(glue.max_flow_factor = {settings.glue.max_flow_factor:g}) over "
+                   f"{under:.1f} mm of the path, "
+                   f"{float(getattr(deposit, 'missing_volume_mm3', 0.0)):.2f} mm³ of glue short")
+    return out
 
 
 def _knot_error(knots_belt: np.ndarray, truth_belt: np.ndarray) -> dict:
@@ -670,6 +734,10 @@ def _headline(st: dict) -> dict:
     h["path_length_mm"] = st["plan"]["length_mm"]
     h["tracking_error_mean_mm"] = st["execute"]["error_mean_mm"]
     h["tracking_error_max_mm"] = st["execute"]["error_max_mm"]
+    h["tcp_speed_error_max"] = st["execute"]["speed_error_max"]  # fraction of the plan's top
+    if "collisions" in st:  # None: nothing came within the warning distance
+        found = [v["mm"] for v in st["collisions"]["min_clearance_mm"].values() if v["mm"] is not None]
+        h["clearance_min_mm"] = min(found) if found else None
     bead = st["bead"]
     h["bead_reference"] = bead["reference"]
     h["coverage"] = bead["coverage"]
@@ -695,7 +763,8 @@ def _write_report(out: Path, res: CellResult, frames: dict, files: dict, timings
     lines += [f"**Warning:** {w}" for w in res.warnings] + ([""] if res.warnings else [])
     lines += ["| headline | value |", "| --- | --- |"]
     for k, v in res.summary.items():
-        lines.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |")
+        lines.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else
+                     f"| {k} | {'-' if v is None else v} |")
     if timings:
         lines += ["", "| stage | wall time [s] |", "| --- | --- |"]
         lines += [f"| {k} | {v:.2f} |" for k, v in res.timings_s.items()]

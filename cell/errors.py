@@ -18,6 +18,7 @@ __all__ = [
     "ScanError",
     "RimError",
     "ReachError",
+    "CollisionError",
     "RobotModelError",
     "OutputExistsError",
     "OutputError",
@@ -82,6 +83,25 @@ class ReachError(CellError):
         super().__init__(message)
         self.index = index
         self.reason = reason
+
+
+class CollisionError(CellError):
+    """The arm's path runs a link into something (checked before execution).
+
+    Attributes:
+        index: the sample of the joint path.
+        link: the arm's link (``"a / b"`` for two links of the arm).
+        body: what it runs into (``"stand"``, ``"belt"``, ``"sole"``, or ``"self"``).
+        distance_mm: the signed distance, mm (negative: how deep).
+    """
+
+    def __init__(self, message: str, index: int | None = None, link: str | None = None,
+                 body: str | None = None, distance_mm: float | None = None):
+        super().__init__(message)
+        self.index = index
+        self.link = link
+        self.body = body
+        self.distance_mm = distance_mm
 
 
 class RobotModelError(InputError):

@@ -41,7 +41,7 @@ from .errors import InputError, ReachError
 from .io import write_csv
 from .world import M_PER_MM, to_m
 
-__all__ = ["JointTrajectory", "solve_ik"]
+__all__ = ["JointTrajectory", "solve_ik", "limit_pull", "singularity", "SINGULAR_RATIO"]
 
 logger = logging.getLogger(__name__)
 
@@ -137,7 +137,9 @@ class _Kinematics:
         self.zeros = [0.0] * len(dofs)
         s = pb.getLinkState(arm.body, arm.tool_index, physicsClientId=self.cid)
         rc = np.array(pb.getMatrixFromQuaternion(s[3])).reshape(3, 3)
-        self.tool_local = (-rc.T @ np.asarray(s[2])).tolist()  # TCP origin in the COM frame
+        self.offset = to_m(arm.tcp_offset_mm)  # the TCP in the tool link's frame, m
+        self.r_tcp = arm.tcp_rotation
+        self.tool_local = (rc.T @ (self.offset - np.asarray(s[2]))).tolist()  # in the COM frame
         self.rb = np.array(pb.getMatrixFromQuaternion(arm.base_orientation_xyzw.tolist())
                            ).reshape(3, 3)
         self.jac = np.empty((6, arm.dof))
@@ -150,7 +152,8 @@ class _Kinematics:
         self._reset(self.body, self.idx, [[x] for x in q.tolist()], physicsClientId=self.cid)
         s = self._link_state(self.body, self.tool, computeForwardKinematics=1,
                              physicsClientId=self.cid)
-        return np.array(s[4]), np.array(self._matrix(s[5])).reshape(3, 3)
+        r = np.array(self._matrix(s[5])).reshape(3, 3)
+        return np.array(s[4]) + r @ self.offset, r @ self.r_tcp
 
     def jacobian(self, q):
         """(6, dof) world-frame Jacobian of the TCP at q: linear rows in m/rad, angular rad/rad."""
@@ -170,32 +173,70 @@ class _Kinematics:
             out[slot] = v
         return out
 
-    def pybullet_ik(self, p_t, quat_xyzw, rest, opts) -> np.ndarray:
-        """One call of PyBullet's IK from the current pose: the chain's joint values."""
-        sol = self._ik(self.body, self.tool, p_t.tolist(), quat_xyzw, restPoses=self.full(rest),
-                       physicsClientId=self.cid, **opts)
+    def pybullet_ik(self, p_t, r_t, rest, opts) -> np.ndarray:
+        """One call of PyBullet's IK from the current pose toward the TCP pose (p_t m, r_t):
+        the chain's joint values. PyBullet solves for the tool link's frame: the TCP target is
+        carried back through the TCP offset first."""
+        r_link = r_t @ self.r_tcp.T
+        quat = Rotation.from_matrix(r_link).as_quat().tolist()
+        sol = self._ik(self.body, self.tool, (p_t - r_link @ self.offset).tolist(), quat,
+                       restPoses=self.full(rest), physicsClientId=self.cid, **opts)
         return np.asarray(sol)[self.slots]
 
 
+def limit_pull(lo: np.ndarray, hi: np.ndarray, cap=None):
+    """The null-space pull of a redundant arm toward joint-limit margin: ``(mid, weight, cap)``.
+
+    A step ``weight * (mid - q)`` is the gradient descent of sum(((q - mid) / half range)^2),
+    scaled so that equal ranges give a plain pull toward mid-range; joints without limits
+    (continuous) get weight 0. ``cap`` (dof,) is the most a joint may move in one step [rad]
+    (None: no cap).
+    """
+    finite = np.isfinite(lo) & np.isfinite(hi)
+    half = np.where(finite, (hi - lo) / 2, np.inf)
+    mid = np.where(finite, (lo + hi) / 2, 0.0)
+    ref = np.median(half[finite]) if finite.any() else 1.0
+    return mid, np.where(finite, (ref / half) ** 2, 0.0), cap
+
+
+NULL_SPACE_TAU_S = 0.5
+"""Time constant in [s] of a redundant arm's posture relaxing toward mid-range along a path."""
+NULL_SPACE_SPEED = 0.1
+"""The fastest a joint moves in the null space, as a fraction of its velocity limit. Unbounded,
+the pull raced: once per IK iteration at 1 kHz it moved the iiwa's joints at ~50 rad/s (its TCP
+330 mm/s off the plan); once per sample with a 0.5 s time constant it still turned the Panda's
+first joint at 1.3x its limit far from mid-range."""
+
+
 def _newton(kin: _Kinematics, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter, damping, max_step,
-            q_rest=None, rest_gain=0.05):
+            pull=None, pull_gain=0.0, relax=0):
     """Damped least squares from q toward the pose (p_t, r_t); returns (q, e_p, e_o, iters).
 
-    For a redundant arm, ``q_rest`` pulls the posture toward it in the Jacobian's null space
-    (so a 7-axis arm keeps its posture around a closed loop instead of drifting into a limit).
+    For a redundant arm, ``pull`` (:func:`limit_pull`, with a cap: the most each joint may move
+    in one step, rad) moves the posture toward mid-range in the Jacobian's null space, which
+    changes nothing at the TCP: a 7-axis arm keeps its margin to the joint limits around a
+    closed loop instead of drifting into one. The first step takes ``pull_gain`` of the way (one
+    sample's share of :data:`NULL_SPACE_TAU_S`), within the cap; ``relax`` more steps are taken,
+    a twentieth of the way each, even once the tolerances are met (a start settling into its
+    posture at a fixed target).
     """
     lam2 = damping * damping
-    for it in range(max_iter + 1):
+    for it in range(max_iter + relax + 1):
         p, r = kin.pose(q)
         e = np.concatenate([p_t - p, _rotvec(r_t @ r.T)])
         ep, eo = math.sqrt(e[:3] @ e[:3]), math.sqrt(e[3:] @ e[3:])
-        if (ep <= tol_m and eo <= tol_rad) or it == max_iter:
+        if (ep <= tol_m and eo <= tol_rad and it >= relax) or it == max_iter + relax:
             return q, ep, eo, it
         j = kin.jacobian(q)
         j_pinv = j.T @ np.linalg.inv(j @ j.T + lam2 * np.eye(6))
         dq = j_pinv @ e
-        if q_rest is not None:
-            dq += rest_gain * (q_rest - q - j_pinv @ (j @ (q_rest - q)))
+        gain = 0.05 if it < relax else pull_gain if it == 0 else 0.0
+        if pull is not None and gain > 0:
+            g = pull[1] * (pull[0] - q)
+            null = gain * (g - j_pinv @ (j @ g))
+            if it >= relax and pull[2] is not None:
+                null *= min(1.0, float(np.min(pull[2] / np.maximum(np.abs(null), 1e-300))))
+            dq += null
         step = np.abs(dq).max()
         if step > max_step:
             dq *= max_step / step
@@ -203,7 +244,7 @@ def _newton(kin: _Kinematics, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter, dam
     raise AssertionError("unreachable")  # pragma: no cover
 
 
-def _first_guess(kin: _Kinematics, p_t, r_t, q_home, lo, hi, damping, q_rest, opts):
+def _first_guess(kin: _Kinematics, p_t, r_t, q_home, lo, hi, damping, opts):
     """A seed for the first sample: PyBullet's IK from the home pose (it picks natural postures
     from far away), else small steps from home so that DLS follows a continuous path instead
     of jumping (e.g. through a half-turn flip of the flange)."""
@@ -217,7 +258,7 @@ def _first_guess(kin: _Kinematics, p_t, r_t, q_home, lo, hi, damping, q_rest, op
     slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([r0, r_t])))
     for s in np.linspace(0, 1, k + 1)[1:]:
         q = _newton(kin, p0 + s * (p_t - p0), slerp(s).as_matrix(), q, lo, hi, 1e-3, 1e-2, 20,
-                    damping, 0.2, q_rest)[0]
+                    damping, 0.2)[0]
     return q
 
 
@@ -227,7 +268,6 @@ def _pybullet_ik(kin: _Kinematics, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter
     The rest pose is the current iterate: the null-space mode (which needs limits, ranges and
     rest poses) keeps the limits; a far rest pose would pull the answer off the target.
     """
-    quat = Rotation.from_matrix(r_t).as_quat().tolist()
     for it in range(max_iter + 1):
         p, r = kin.pose(q)
         ep = float(np.linalg.norm(p_t - p))
@@ -236,7 +276,7 @@ def _pybullet_ik(kin: _Kinematics, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter
             return q, ep, eo, it
         # the body is at q (kin.pose reset it): PyBullet starts there. Its currentPositions
         # argument was seen to send the solver astray, so it is not used.
-        q = np.clip(kin.pybullet_ik(p_t, quat, q, opts), lo, hi)
+        q = np.clip(kin.pybullet_ik(p_t, r_t, q, opts), lo, hi)
     raise AssertionError("unreachable")  # pragma: no cover
 
 
@@ -257,7 +297,9 @@ def solve_ik(arm: Arm, positions_mm, rotations, *, t_s=None, q0=None, method: st
         positions_mm: (N, 3) TCP targets, world frame, mm.
         rotations: (N, 3, 3) TCP target rotations, world frame.
         t_s: (N,) increasing sample times in [s]; default 1 ms apart.
-        q0: (dof,) seed of the first sample; default ``arm.home_rad``.
+        q0: (dof,) seed of the first sample; default ``arm.home_rad``, or if the arm has no
+            home, the start found by :func:`cell.startpose.find_start` (the same for any copy
+            of a URDF: nothing depends on its path).
         method: ``"dls"`` (damped least squares on PyBullet's Jacobian, the default: fastest,
             see ``benchmarks/bench_robot.py``) or ``"pybullet"`` (``calculateInverseKinematics``
             in null-space mode, repeated from its own answer).
@@ -278,8 +320,9 @@ def solve_ik(arm: Arm, positions_mm, rotations, *, t_s=None, q0=None, method: st
     Raises:
         InputError: bad shapes, non-finite values, non-increasing times, unknown method.
         ReachError: a sample out of reach (pre-check or no convergence), held at a joint limit,
-            whose orientation cannot be met, or where the joints jump (a singularity or a change
-            of IK branch: more than ``max_slowdown`` too fast); ``index`` is the sample.
+            at a singularity (a singular home: "singular start"), whose orientation cannot be
+            met, or where the joints jump (a singularity or a change of IK branch: more than
+            ``max_slowdown`` too fast); ``index`` is the sample.
     """
     p = check_points(positions_mm, "positions_mm")
     r = check_rotations(rotations, len(p))
@@ -295,10 +338,17 @@ def solve_ik(arm: Arm, positions_mm, rotations, *, t_s=None, q0=None, method: st
     check_number(velocity_margin, "velocity_margin", low=0.0, low_open=True, high=1.0)
     check_number(max_slowdown, "max_slowdown", low=1.0)
     check_reach(arm, p, what="sample")
-    q_seed = arm.home_rad if q0 is None else check_array(q0, "q0", (arm.dof,))
+    if q0 is not None:
+        q_seed = check_array(q0, "q0", (arm.dof,))
+    elif arm.home_rad is not None:
+        q_seed = arm.home_rad
+    else:
+        from .startpose import find_start
 
-    q, pres, ores, iters = _solve_samples(arm, p, r, q_seed, method, tol_mm, tol_deg, max_iter,
-                                          damping, progress)
+        q_seed = find_start(arm, p, r).q_rad
+
+    q, pres, ores, iters = _solve_samples(arm, p, r, t, q_seed, method, tol_mm, tol_deg,
+                                          max_iter, damping, progress)
     jt = JointTrajectory(t, q, arm.joint_names, p, r, pres, ores, arm.velocity_limit,
                          method=method)
     ratio = jt.velocity_ratio
@@ -322,8 +372,8 @@ def solve_ik(arm: Arm, positions_mm, rotations, *, t_s=None, q0=None, method: st
     logger.warning("joint velocities reach %.2f x their limits: slowing the trajectory by %.3f",
                    ratio, factor)
     t2, p2, r2 = _retime(t, p, r, factor)
-    q2, pres2, ores2, _ = _solve_samples(arm, p2, r2, q[0], method, tol_mm, tol_deg, max_iter,
-                                         damping, progress)
+    q2, pres2, ores2, _ = _solve_samples(arm, p2, r2, t2, q[0], method, tol_mm, tol_deg,
+                                         max_iter, damping, progress)
     return JointTrajectory(t2, q2, arm.joint_names, p2, r2, pres2, ores2, arm.velocity_limit,
                            slowdown=factor, slowed=True, method=method)
 
@@ -339,7 +389,8 @@ def _retime(t, p, r, factor):
     return t_new, p_new, r_new
 
 
-def _solve_samples(arm, p_mm, r, q_seed, method, tol_mm, tol_deg, max_iter, damping, progress):
+def _solve_samples(arm, p_mm, r, t_s, q_seed, method, tol_mm, tol_deg, max_iter, damping,
+                   progress):
     kin = _Kinematics(arm)
     lo, hi = arm.lower_rad, arm.upper_rad
     tol_m, tol_rad = tol_mm * M_PER_MM, tol_deg * _DEG
@@ -355,40 +406,79 @@ def _solve_samples(arm, p_mm, r, q_seed, method, tol_mm, tol_deg, max_iter, damp
                 jointRanges=kin.full(span), maxNumIterations=20,
                 residualThreshold=0.1 * tol_m)
     q_prev = q = np.clip(q_seed, lo, hi)
-    q_rest = q if arm.dof > 6 else None
+    dt = float(np.median(np.diff(t_s))) if n > 1 else 1.0
+    pull = (limit_pull(lo, hi, NULL_SPACE_SPEED * arm.velocity_limit * dt) if arm.dof > 6
+            else None)
     for k in tqdm(range(n), disable=not progress, desc="IK", unit="sample"):
-        guess = q if k < 2 else np.clip(2 * q - q_prev, lo, hi)
+        # a redundant arm starts from the last solution: extrapolated, the null-space steps
+        # would add up sample after sample (the Panda's first joint raced to 1.2x its limit)
+        guess = q if k < 2 or pull is not None else np.clip(2 * q - q_prev, lo, hi)
         iters = 10 * max_iter if k == 0 else max_iter
         if k == 0 and method == "dls":
-            guess = _first_guess(kin, p_m[0], r[0], guess, lo, hi, damping, q_rest, opts)
+            guess = _first_guess(kin, p_m[0], r[0], guess, lo, hi, damping, opts)
         if method == "dls":
             qk, ep, eo, it = _newton(kin, p_m[k], r[k], guess, lo, hi, tol_m, tol_rad, iters,
-                                     damping, 0.2, q_rest)
-            if k == 0 and q_rest is not None:
-                q_rest = qk  # keep the posture found at the start around the whole path
+                                     damping, 0.2, pull, min(dt / NULL_SPACE_TAU_S, 1.0),
+                                     relax=200 if k == 0 and pull is not None else 0)
         else:
             qk, ep, eo, it = _pybullet_ik(kin, p_m[k], r[k], guess, lo, hi, tol_m, tol_rad,
                                           iters, opts)
         total += it
         if ep > tol_m or eo > tol_rad:
-            _fail(arm, k, p_mm[k], qk, ep, eo, tol_m, tol_rad)
+            _fail(kin, k, p_mm[k], r[k], qk, ep, eo, tol_m, tol_rad, damping,
+                  seed=np.clip(q_seed, lo, hi) if k == 0 else None)
         q_prev, q = q, qk
         q_out[k], pres[k], ores[k] = qk, ep / M_PER_MM, eo / _DEG
     return q_out, pres, ores, total
 
 
-def _fail(arm, k, p_mm, q, ep, eo, tol_m, tol_rad):
+SINGULAR_RATIO = 1e-3
+"""A Jacobian whose smallest singular value is below this fraction of its largest is singular
+(the arm stretched, folded or with two axes aligned: it cannot move the TCP in every direction)."""
+
+
+def singularity(jacobian: np.ndarray) -> float:
+    """Smallest over largest singular value of a (6, dof) Jacobian (m/rad and rad/rad rows):
+    0 at a singularity, up to 1 when every direction is as easy as every other."""
+    sv = np.linalg.svd(jacobian, compute_uv=False)
+    return float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
+
+
+def _fail(kin, k, p_mm, r_t, q, ep, eo, tol_m, tol_rad, damping, seed=None):
+    """Raise the ReachError that names why sample k was not met at the final iterate q: a
+    singular start configuration (``seed``, for the first sample), a joint limit only if a
+    joint at its limit is one the step needs to move further out, a singularity, the
+    orientation, or the reach."""
+    arm = kin.arm
     at = f"sample {k} at ({p_mm[0]:.1f}, {p_mm[1]:.1f}, {p_mm[2]:.1f}) mm"
     res = f"residual {ep / M_PER_MM:.3g} mm / {eo / _DEG:.3g} deg"
-    span = arm.upper_rad - arm.lower_rad
-    near_lo = np.flatnonzero(q - arm.lower_rad <= 1e-6 * np.maximum(span, 1))
-    near_hi = np.flatnonzero(arm.upper_rad - q <= 1e-6 * np.maximum(span, 1))
-    if near_lo.size or near_hi.size:
-        j = int((near_lo if near_lo.size else near_hi)[0])
-        side = "lower" if near_lo.size else "upper"
-        lim = arm.lower_rad[j] if near_lo.size else arm.upper_rad[j]
-        raise ReachError(f"{at}: joint limit: '{arm.joint_names[j]}' is held at its {side} limit "
-                         f"{lim:.3f} rad ({res})", index=k, reason="joint limit")
+    if seed is not None:
+        ratio = singularity(kin.jacobian(np.asarray(seed, dtype=float)).copy())
+        if ratio < SINGULAR_RATIO:
+            raise ReachError(f"{at}: singular start: the home configuration "
+                             f"{np.round(seed, 3).tolist()} rad is singular (singular value "
+                             f"ratio {ratio:.1e}), so the IK cannot leave it toward the path "
+                             f"({res}); give another home or let the start be searched "
+                             "(no home)", index=k, reason="singular")
+    p, r = kin.pose(q)
+    e = np.concatenate([to_m(p_mm) - p, _rotvec(r_t @ r.T)])
+    j = kin.jacobian(q).copy()
+    dq = j.T @ np.linalg.solve(j @ j.T + damping ** 2 * np.eye(6), e)
+    span = np.maximum(np.where(np.isfinite(arm.upper_rad - arm.lower_rad),
+                               arm.upper_rad - arm.lower_rad, 1.0), 1.0)
+    held_lo = (q - arm.lower_rad <= 1e-6 * span) & (dq < 0)
+    held_hi = (arm.upper_rad - q <= 1e-6 * span) & (dq > 0)
+    if held_lo.any() or held_hi.any():
+        jj = int(np.flatnonzero(held_lo | held_hi)[np.argmax(np.abs(dq[held_lo | held_hi]))])
+        side = "lower" if held_lo[jj] else "upper"
+        lim = arm.lower_rad[jj] if held_lo[jj] else arm.upper_rad[jj]
+        raise ReachError(f"{at}: joint limit: '{arm.joint_names[jj]}' is held at its {side} "
+                         f"limit {lim:.3f} rad ({res})", index=k, reason="joint limit")
+    ratio = singularity(j)
+    if ratio < SINGULAR_RATIO:
+        raise ReachError(f"{at}: singular: the arm is stretched, folded or has two axes aligned "
+                         f"there (singular value ratio {ratio:.1e}; {res}); give another home "
+                         "or let the start be searched", index=k, reason="singular")
     if ep <= tol_m:
         raise ReachError(f"{at}: orientation cannot be met ({res})", index=k,
                          reason="orientation")

@@ -4,7 +4,8 @@ cell (:class:`cell.cellrun.RunSettings` ``robot``) and by ``solecell robot``.
 
 Frames: ``tcp_offset_mm`` / ``tcp_rpy_deg`` are given in the tool link's frame (a nozzle on a bare
 flange: the tip's position and the nozzle axis' turn from the flange frame); ``home_rad`` are
-joint values of the chain from the base to the tool link, base first.
+joint values of the chain from the base to the tool link, base first. Where the base stands is
+the station's business (:class:`cell.station.CellLayout`).
 """
 
 from __future__ import annotations
@@ -15,25 +16,48 @@ from dataclasses import dataclass
 from .checks import check_array, check_number
 from .errors import InputError
 
-__all__ = ["RobotProfile"]
+__all__ = ["RobotProfile", "DEFAULT_JOINT_ACCELERATION_RAD_S2"]
+
+DEFAULT_JOINT_ACCELERATION_RAD_S2 = 10.0
+"""The acceleration limit of every joint of an arm whose profile gives none, in [rad/s^2].
+
+A conservative assumption, the same for every arm (so a copy of a URDF behaves as the original):
+URDFs carry no acceleration limits, and for the built-in Indy7 Neuromeka publishes none either
+(its ``indy7_v3/joint_limits.yaml`` in github.com/neuromeka-robotics/indy-ros2 switches them off;
+the older ``indy7_v2`` file's 3 rad/s^2 stands beside placeholder efforts of 10-60 N m, not the
+real 80-432). Franka publishes 7.5-20 rad/s^2 for the Panda's joints (frankaemika.github.io,
+"Robot and interface specifications"); 10 rad/s^2 is below what cobots of the Indy7's class
+reach. Give the arm's own numbers in ``joint_acceleration_limit_rad_s2`` when they are known.
+"""
 
 
 @dataclass(frozen=True)
 class RobotProfile:
     """Which arm the cell uses and how it is driven.
 
+    The defaults are the built-in arm, Neuromeka's Indy7 with SoleCell's dispensing valve
+    (``urdf/indy7.urdf``, whose link ``tcp`` is the nozzle tip), driven as the cell's servo
+    model drives every arm.
+
     Attributes:
         urdf: the arm's URDF file; None = the built-in arm (:data:`cell.arm.DEFAULT_URDF`).
         tool_link: the URDF link the tool is mounted on (its frame, moved by the TCP offset,
             is the TCP).
         tcp_offset_mm: (3,) the nozzle tip in the tool link's frame, mm.
-        tcp_rpy_deg: (3,) roll, pitch, yaw of the TCP frame in the tool link's frame, degrees
-            (the TCP's z axis is the nozzle axis, pointing out of the nozzle).
-        home_rad: (dof,) the start configuration; None = found by a search (see :mod:`cell.arm`).
-        position_gain_1_s: servo position loop gain in [1/s].
-        velocity_gain: servo velocity gain (PyBullet's ``velocityGain``, 0..1).
-        joint_acceleration_limit_rad_s2: per-joint acceleration limits in [rad/s^2] (URDFs carry
-            none); None = the profile's default.
+        tcp_rpy_deg: (3,) roll, pitch, yaw of the TCP frame in the tool link's frame, degrees,
+            URDF convention (about the fixed x, then y, then z axes); the TCP's z axis is the
+            nozzle axis, pointing out of the nozzle.
+        home_rad: (dof,) the start configuration (the seed of the first IK sample); None =
+            found by a multi-start search along the path (:func:`cell.startpose.find_start`).
+        position_gain_1_s: servo position loop gain in [1/s] (industrial servos: 30-150 /s).
+        velocity_gain: servo velocity gain (PyBullet's ``velocityGain``, 0..1; 1 tracks the
+            target velocity fully). 0.6 measured on the built-in arm's default cycle: tracking
+            error 0.043 mm max and TCP speed 1.4 % off the plan at most, against 0.084 mm and
+            3.3 % (a start transient) with 0.3. An arm with a light wrist needs 1.0 (xarm6:
+            below it, its wrist joint shakes at up to 90 rad/s off its command).
+        joint_acceleration_limit_rad_s2: (dof,) per-joint acceleration limits in [rad/s^2]
+            (URDFs carry none); None = :data:`DEFAULT_JOINT_ACCELERATION_RAD_S2` for every
+            joint (:meth:`acceleration_limits_rad_s2`).
     """
 
     urdf: str | None = None
@@ -42,7 +66,7 @@ class RobotProfile:
     tcp_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     home_rad: tuple[float, ...] | None = None
     position_gain_1_s: float = 100.0
-    velocity_gain: float = 0.3
+    velocity_gain: float = 0.6
     joint_acceleration_limit_rad_s2: tuple[float, ...] | None = None
 
     def __post_init__(self):
@@ -57,6 +81,8 @@ class RobotProfile:
             raise InputError(f"robot.tool_link must be a link name, got {self.tool_link!r}")
         for name in ("tcp_offset_mm", "tcp_rpy_deg"):
             put(self, name, tuple(check_array(getattr(self, name), f"robot.{name}", (3,)).tolist()))
+        if max(abs(v) for v in self.tcp_offset_mm) > 2000.0:
+            raise InputError(f"robot.tcp_offset_mm {self.tcp_offset_mm} is over 2 m: in mm?")
         for name in ("home_rad", "joint_acceleration_limit_rad_s2"):
             if getattr(self, name) is not None:
                 put(self, name, tuple(check_array(getattr(self, name), f"robot.{name}",
@@ -66,3 +92,17 @@ class RobotProfile:
             raise InputError("robot.joint_acceleration_limit_rad_s2 must all be > 0")
         check_number(self.position_gain_1_s, "robot.position_gain_1_s", positive=True, high=1000.0)
         check_number(self.velocity_gain, "robot.velocity_gain", low=0.0, high=1.0)
+
+    def acceleration_limits_rad_s2(self, dof: int) -> tuple[float, ...]:
+        """(dof,) joint acceleration limits in [rad/s^2]: the profile's, or the default.
+
+        Raises:
+            InputError: the profile gives a number of limits other than ``dof``.
+        """
+        limits = self.joint_acceleration_limit_rad_s2
+        if limits is None:
+            return (DEFAULT_JOINT_ACCELERATION_RAD_S2,) * dof
+        if len(limits) != dof:
+            raise InputError(f"robot.joint_acceleration_limit_rad_s2 has {len(limits)} values; "
+                             f"the arm has {dof} joints")
+        return limits

@@ -20,9 +20,10 @@ from .errors import InputError
 
 if TYPE_CHECKING:
     from .arm import Arm
+    from .profile import RobotProfile
     from .world import World
 
-__all__ = ["CellLayout", "load_station"]
+__all__ = ["CellLayout", "load_station", "load_profile"]
 
 
 @dataclass(frozen=True)
@@ -31,16 +32,19 @@ class CellLayout:
 
     The sole stops centred at ``(station_x_mm, 0, 0)`` with its sole frame parallel to the world
     frame (heel toward -x). The arm stands beside the belt on the -y side, on a box stand whose
-    top carries the base at belt height; its base x axis (the direction the arm leans for
-    q2 > 0) faces the belt. The base is 180 mm upstream of the station because ``arm6``'s
-    side-mounted valve puts the nozzle tip 180 mm from the wrist centre along the flange axis,
-    which points downstream (+x) when the nozzle points down with the TCP x axis along +x: so
-    the wrist works centred over the sole, about 450 mm out from the base.
+    top carries the base at belt height; its base x axis faces the belt. The base is 180 mm
+    upstream of the station because the built-in Indy7's side-mounted valve puts the nozzle tip
+    180 mm beyond the wrist along the flange axis, which points downstream (+x) when the nozzle
+    points down with the TCP x axis along +x: so the wrist works over the middle of the sole,
+    about 450 mm out from the base. An arm with an inline nozzle (a TCP offset along its flange
+    axis) works with its base across from the station instead: ``base_position_mm`` =
+    ``(station_x_mm, -450, 0)``.
 
     Attributes:
         station_x_mm: world x where the sole is glued (downstream of the scanner at x = 0).
         base_position_mm: (3,) arm base link origin, world frame.
-        base_orientation_xyzw: (4,) arm base orientation, world frame (yaw +90 deg: base x = +y).
+        base_orientation_xyzw: (4,) arm base orientation, world frame (yaw +90 deg: base x = +y,
+            toward the belt).
         stand_size_mm: (3,) box stand under the base (x, y, z sizes); its top is at the base.
     """
 
@@ -83,13 +87,16 @@ def load_station(world: World, layout: CellLayout | None = None,
     Args:
         world: the PyBullet world.
         layout: the station (default :class:`CellLayout`).
-        urdf: the arm's URDF (default :data:`cell.arm.DEFAULT_URDF`, the project's arm).
-        tool_link: the URDF link whose frame is the TCP.
-        **kwargs: go to :func:`cell.arm.load_arm` (e.g. ``home_rad``).
+        urdf: the arm's URDF (default :data:`cell.arm.DEFAULT_URDF`, the built-in Indy7).
+        tool_link: the URDF link the tool is on.
+        **kwargs: go to :func:`cell.arm.load_arm` (``home_rad``, ``tcp_offset_mm``,
+            ``tcp_rpy_deg``).
 
     Returns:
-        the Arm, standing on the stand.
+        the Arm, standing on the stand (its ``mount``).
     """
+    import dataclasses
+
     from .arm import DEFAULT_URDF, load_arm
 
     layout = layout or CellLayout()
@@ -97,6 +104,13 @@ def load_station(world: World, layout: CellLayout | None = None,
     if size.shape != (3,) or not np.all(size > 0):
         raise InputError(f"stand_size_mm must be 3 positive sizes, got {layout.stand_size_mm}")
     centre = np.asarray(layout.base_position_mm, dtype=float) - [0.0, 0.0, size[2] / 2]
-    world.add_box(size, centre, layout.base_orientation_xyzw)
-    return load_arm(world, DEFAULT_URDF if urdf is None else urdf, tool_link,
-                    layout.base_position_mm, layout.base_orientation_xyzw, **kwargs)
+    stand = world.add_box(size, centre, layout.base_orientation_xyzw)
+    arm = load_arm(world, DEFAULT_URDF if urdf is None else urdf, tool_link,
+                   layout.base_position_mm, layout.base_orientation_xyzw, **kwargs)
+    return dataclasses.replace(arm, mount=stand)
+
+
+def load_profile(world: World, profile: RobotProfile, layout: CellLayout | None = None) -> Arm:
+    """The station with the arm of a robot profile: its URDF, tool link, TCP and home."""
+    return load_station(world, layout, profile.urdf, profile.tool_link, home_rad=profile.home_rad,
+                        tcp_offset_mm=profile.tcp_offset_mm, tcp_rpy_deg=profile.tcp_rpy_deg)

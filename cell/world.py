@@ -51,7 +51,8 @@ def _import_pybullet_quietly():
 
 pb = _import_pybullet_quietly()
 
-__all__ = ["M_PER_MM", "to_m", "to_mm", "World", "RayHits", "JointInfo", "TopView"]
+__all__ = ["M_PER_MM", "to_m", "to_mm", "World", "RayHits", "ClosestPoints", "JointInfo",
+           "TopView"]
 
 logger = logging.getLogger(__name__)
 
@@ -95,6 +96,23 @@ class RayHits:
     def hit(self) -> np.ndarray:
         """(N,) bool, True where the ray hit a body."""
         return self.body >= 0
+
+
+@dataclass(frozen=True)
+class ClosestPoints:
+    """Pairs of nearest points between two bodies, one row per pair within the asked distance.
+
+    Attributes:
+        link_a, link_b: (K,) int link indices on body A and body B (-1: the base).
+        distance_mm: (K,) signed distance in mm (negative: penetration depth).
+        position_a_mm, position_b_mm: (K, 3) the points on A and on B, mm, world frame.
+    """
+
+    link_a: np.ndarray
+    link_b: np.ndarray
+    distance_mm: np.ndarray
+    position_a_mm: np.ndarray
+    position_b_mm: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -239,10 +257,10 @@ class World:
         was = gc.isenabled()
         gc.disable()
         try:
-            v, f = v.tolist(), f.ravel().tolist()  # once for both shapes
-            col = pb.createCollisionShape(pb.GEOM_MESH, vertices=v, indices=f,
+            vl, fl = v.tolist(), f.ravel().tolist()  # once for both shapes
+            col = pb.createCollisionShape(pb.GEOM_MESH, vertices=vl, indices=fl,
                                           physicsClientId=self.client)
-            vis = pb.createVisualShape(pb.GEOM_MESH, vertices=v, indices=f, rgbaColor=list(rgba),
+            vis = pb.createVisualShape(pb.GEOM_MESH, vertices=vl, indices=fl, rgbaColor=list(rgba),
                                        physicsClientId=self.client)
         finally:
             if was:
@@ -300,6 +318,66 @@ class World:
         shapes = pb.getCollisionShapeData(body, link, physicsClientId=self.client)
         return [(to_mm(s[3]), to_mm(s[5]), np.asarray(s[6], dtype=float))
                 for s in shapes if s[2] == pb.GEOM_BOX]
+
+    def closest_points(self, body_a: int, body_b: int, max_distance_mm: float, *,
+                       link_a: int | None = None, link_b: int | None = None) -> ClosestPoints:
+        """The pairs of points of two bodies (or of two links of one body) closer than
+        ``max_distance_mm``, at the current joint positions (PyBullet ``getClosestPoints``).
+
+        One row per pair of collision shapes (per triangle of a mesh) within the distance; a
+        negative distance is a penetration depth. The bodies need not be able to collide with
+        each other (``disable_collisions`` does not hide them here).
+
+        Args:
+            body_a, body_b: the bodies (the same body, with both links given, for self-distance).
+            max_distance_mm: pairs farther apart than this are not reported, mm.
+            link_a, link_b: only this link of ``body_a`` / ``body_b`` (-1: the base); None: all.
+        """
+        kw = {}
+        if link_a is not None:
+            kw["linkIndexA"] = int(link_a)
+        if link_b is not None:
+            kw["linkIndexB"] = int(link_b)
+        res = pb.getClosestPoints(body_a, body_b, float(to_m(max_distance_mm)),
+                                  physicsClientId=self.client, **kw)
+        n = len(res)
+        return ClosestPoints(np.fromiter((r[3] for r in res), np.int64, n),
+                             np.fromiter((r[4] for r in res), np.int64, n),
+                             to_mm(np.fromiter((r[8] for r in res), float, n)),
+                             to_mm(np.array([r[5] for r in res], dtype=float).reshape(n, 3)),
+                             to_mm(np.array([r[6] for r in res], dtype=float).reshape(n, 3)))
+
+    def link_aabbs(self, body: int, links) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounding boxes of links (-1: the base) at the current joint positions:
+        ((K, 3) low corners, (K, 3) high corners) in mm, world frame."""
+        boxes = [pb.getAABB(body, int(link), physicsClientId=self.client) for link in links]
+        if not boxes:
+            return np.empty((0, 3)), np.empty((0, 3))
+        return to_mm([b[0] for b in boxes]), to_mm([b[1] for b in boxes])
+
+    def inertia(self, body: int, link: int = -1) -> tuple[float, np.ndarray]:
+        """A link's (-1: the base's) mass in [kg] and principal moments of inertia (3,) in
+        [kg m^2], as PyBullet simulates them."""
+        info = pb.getDynamicsInfo(body, link, physicsClientId=self.client)
+        return float(info[0]), np.asarray(info[2], dtype=float)
+
+    def set_inertia(self, body: int, link: int, moments_kg_m2) -> None:
+        """Set a link's principal moments of inertia (3,) in [kg m^2]."""
+        pb.changeDynamics(body, link, localInertiaDiagonal=[float(v) for v in moments_kg_m2],
+                          physicsClientId=self.client)
+
+    def inverse_dynamics(self, body: int, q, qd, qdd) -> np.ndarray:
+        """Joint torques in [N m] (forces in N for prismatic joints) that give the joint
+        accelerations ``qdd`` at positions ``q`` and velocities ``qd`` under the world's
+        gravity (PyBullet ``calculateInverseDynamics``, fixed base). Every argument has one
+        value per movable joint of the body, in index order (rad, rad/s, rad/s^2)."""
+        tau = pb.calculateInverseDynamics(body, [float(x) for x in q], [float(x) for x in qd],
+                                          [float(x) for x in qdd], physicsClientId=self.client)
+        return np.asarray(tau, dtype=float)
+
+    def has_collision_shape(self, body: int, link: int = -1) -> bool:
+        """Whether a link (-1: the base) has any collision geometry."""
+        return bool(pb.getCollisionShapeData(body, link, physicsClientId=self.client))
 
     def remove(self, body: int) -> None:
         """Remove a body from the world."""
@@ -419,7 +497,7 @@ class World:
 
     def run_position_control(self, body: int, joints, link: int, q_targets, qd_targets, forces,
                              position_gain: float, velocity_gain: float, *, on_step=None,
-                             realtime: bool = False):
+                             realtime: bool = False, point_mm=None, point_rotation=None):
         """Drive joints under PyBullet's position control, one physics step per row of targets,
         and read one link's frame after every step.
 
@@ -439,10 +517,14 @@ class World:
             on_step: ``on_step(i, t_s, pos_mm (3,), rot (3, 3), vel_mm_s (3,))`` after step i
                 (0-based; ``t_s = (i + 1) * timestep_s``).
             realtime: sleep to keep pace with the wall clock (for the GUI).
+            point_mm: (3,) read this point fixed in the link's frame (a TCP offset, mm) instead
+                of the link frame's origin.
+            point_rotation: (3, 3) and this frame's axes in the link's frame.
 
         Returns:
-            ((M, 3) link frame positions in mm, (M, 4) orientations xyzw, (M, 3) velocities of
-            the link frame's origin in [mm/s], wall time of the loop in [s]), world frame.
+            ((M, 3) positions of the point (the link frame's origin by default) in mm, (M, 4)
+            orientations xyzw, (M, 3) velocities of the point in [mm/s], wall time of the loop
+            in [s]), world frame.
         """
         import time
 
@@ -457,7 +539,9 @@ class World:
         qc_l, qd_l = np.asarray(q_targets).tolist(), np.asarray(qd_targets).tolist()
         pos, quat, vel = np.empty((m, 3)), np.empty((m, 4)), np.empty((m, 3))
         com = pb.getLinkState(body, link, physicsClientId=cid)[2]  # COM in the link frame
-        com_offset = bool(np.linalg.norm(com) > 1e-9)
+        offset = None if point_mm is None else to_m(point_mm)
+        com_offset = bool(np.linalg.norm(com) > 1e-9) or offset is not None
+        rot_off = None if point_rotation is None else np.asarray(point_rotation, dtype=float)
         # the loop runs at 1 kHz (~25 us a step): PyBullet's functions bound once, metres kept
         # until the end
         set_motors, step, link_state = pb.setJointMotorControlArray, pb.stepSimulation, pb.getLinkState
@@ -470,15 +554,24 @@ class World:
             s = link_state(body, link, computeLinkVelocity=1, computeForwardKinematics=1,
                            physicsClientId=cid)
             pos[i], quat[i], vel[i] = s[4], s[5], s[6]
-            if com_offset:  # PyBullet's link velocity is the COM's; move it to the link frame
-                vel[i] += np.cross(s[7], np.subtract(s[4], s[0]))
+            if offset is not None or on_step is not None:
+                rot = _matrix(s[5])
+            if offset is not None:
+                pos[i] += rot @ offset
+            if com_offset:  # PyBullet's link velocity is the COM's; move it to the point
+                vel[i] += np.cross(s[7], pos[i] - s[0])
             if on_step is not None:
-                on_step(i, float(ts[i]), pos[i] / M_PER_MM, _matrix(s[5]), vel[i] / M_PER_MM)
+                on_step(i, float(ts[i]), pos[i] / M_PER_MM,
+                        rot if rot_off is None else rot @ rot_off, vel[i] / M_PER_MM)
             if realtime:
                 lag = start + ts[i] - time.perf_counter()
                 if lag > 0:
                     time.sleep(lag)
         wall = time.perf_counter() - start
+        if rot_off is not None:
+            from scipy.spatial.transform import Rotation
+
+            quat = (Rotation.from_quat(quat) * Rotation.from_matrix(rot_off)).as_quat()
         return to_mm(pos), quat, to_mm(vel), wall
 
     # -- camera -------------------------------------------------------------------------------

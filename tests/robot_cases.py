@@ -12,6 +12,8 @@ from cell.station import CellLayout, load_station
 from cell.toolframes import nozzle_down
 
 KUKA = os.path.join(pybullet_data.getDataPath(), "kuka_iiwa", "model.urdf")
+XARM = os.path.join(pybullet_data.getDataPath(), "xarm", "xarm6_robot.urdf")
+PANDA = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
 LAYOUT = CellLayout()
 
 
@@ -52,3 +54,24 @@ def solved_rim(world):
     t, pos, _ = sample_loop(rim_loop()[0])
     p_w, r_w = LAYOUT.sole_to_world(pos, nozzle_down(len(pos)))
     return arm, solve_ik(arm, p_w, r_w, t_s=t)
+
+
+def arm_profiles():
+    """The arms the cell is tested with, as a user would set them up: {name: (RobotProfile,
+    CellLayout)}. The built-in Indy7 carries its valve (TCP link ``tcp``); pybullet_data's arms
+    get a 100-150 mm nozzle on their bare flange and a base across from the station (the
+    wrist works above the tip); the xarm6 needs servos that follow the velocity fully."""
+    from cell.profile import RobotProfile
+
+    def across(y):
+        return CellLayout(base_position_mm=(LAYOUT.station_x_mm, y, 0.0))
+
+    return {
+        "indy7": (RobotProfile(), LAYOUT),
+        "kuka_iiwa": (RobotProfile(urdf=KUKA, tool_link="lbr_iiwa_link_7",
+                                   tcp_offset_mm=(0.0, 0.0, 150.0)), across(-600.0)),
+        "xarm6": (RobotProfile(urdf=XARM, tool_link="link6", tcp_offset_mm=(0.0, 0.0, 100.0),
+                               velocity_gain=1.0), across(-400.0)),
+        "panda": (RobotProfile(urdf=PANDA, tool_link="panda_hand",
+                               tcp_offset_mm=(0.0, 0.0, 150.0)), across(-550.0)),
+    }

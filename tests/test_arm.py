@@ -1,21 +1,29 @@
-"""The arm and its station: URDF models, FK (PyBullet vs yourdfpy), reach, the stand."""
+"""The arm and its station: URDF models, FK (PyBullet vs yourdfpy), TCP offsets, inertia, reach,
+the stand."""
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
-from robot_cases import KUKA, LAYOUT, rim_loop
+from robot_cases import KUKA, LAYOUT, PANDA, XARM, rim_loop
 from scipy.spatial.transform import Rotation
 
-from cell.arm import DEFAULT_URDF, check_reach, fk, fk_yourdfpy, load_arm
+from cell.arm import DEFAULT_URDF, check_reach, fk, fk_yourdfpy, load_arm, tcp_frame
 from cell.errors import InputError, ReachError, RobotModelError
 from cell.station import CellLayout, load_station
 
 
-@pytest.mark.parametrize("urdf, tool", [(DEFAULT_URDF, "tcp"), (KUKA, "lbr_iiwa_link_7")])
-def test_fk_pybullet_agrees_with_yourdfpy(world, rng, urdf, tool):
+@pytest.mark.parametrize("urdf, tool, offset, rpy", [
+    (DEFAULT_URDF, "tcp", (0, 0, 0), (0, 0, 0)),
+    (KUKA, "lbr_iiwa_link_7", (0, 0, 0), (0, 0, 0)),
+    (KUKA, "lbr_iiwa_link_7", (10.0, -20.0, 150.0), (30.0, -45.0, 60.0)),  # a nozzle, turned
+])
+def test_fk_pybullet_agrees_with_yourdfpy(world, rng, urdf, tool, offset, rpy):
     quat = Rotation.from_euler("xyz", [10, -20, 70], degrees=True).as_quat()
-    arm = load_arm(world, urdf, tool, (123.0, -456.0, 78.0), quat)
+    arm = load_arm(world, urdf, tool, (123.0, -456.0, 78.0), quat, tcp_offset_mm=offset,
+                   tcp_rpy_deg=rpy)
     lo = np.where(np.isfinite(arm.lower_rad), arm.lower_rad, -np.pi)
     hi = np.where(np.isfinite(arm.upper_rad), arm.upper_rad, np.pi)
     q = rng.uniform(lo, hi, (60, arm.dof))
@@ -25,17 +33,18 @@ def test_fk_pybullet_agrees_with_yourdfpy(world, rng, urdf, tool):
     assert np.abs(r_pb - r_yd).max() <= 1e-6
 
 
-def test_arm6_model_is_indy7_class(world):
+def test_the_built_in_arm_is_the_indy7_with_its_valve(world):
     arm = load_arm(world)
-    np.testing.assert_allclose(arm.joints(), arm.home_rad, atol=1e-12)  # loaded at home
-    assert arm.dof == 6 and arm.joint_names == tuple(f"joint{k}" for k in range(1, 7))
+    assert arm.urdf.name == "indy7.urdf" and arm.tool_link == "tcp"
+    assert arm.home_rad is None  # no home: the IK searches for the start (cell.startpose)
+    np.testing.assert_allclose(arm.joints(), arm.reference_rad, atol=1e-12)  # loaded at zero
+    assert arm.dof == 6 and arm.joint_names == tuple(f"joint{k}" for k in range(6))
     np.testing.assert_allclose(np.degrees(arm.upper_rad), [175] * 5 + [215])
-    np.testing.assert_allclose(np.degrees(arm.velocity_limit), [150, 150, 180, 180, 180, 180])
-    assert np.all(arm.effort_limit > 0)
-    # stretched straight up: the flange is 800 mm above the shoulder; the side-mounted valve puts
-    # the nozzle tip 80 mm further along the flange axis and 100 mm off it, pointing across it
+    np.testing.assert_allclose(np.degrees(arm.velocity_limit), [150, 150, 150, 180, 180, 180])
+    # stretched straight up the valve puts the nozzle tip 80 mm beyond the flange (1327.5 mm
+    # up) and 150 mm off its axis, pointing across it (tests/test_indy7.py measures the chain)
     p, r = fk(arm, np.zeros(6))
-    np.testing.assert_allclose(p[0], [-100.0, 30.0, 300.0 + 800.0 + 80.0], atol=1e-3)
+    np.testing.assert_allclose(p[0], [-150.0, -186.5, 1327.5 + 80.0], atol=1e-3)
     np.testing.assert_allclose(r[0], [[0, 0, -1], [0, 1, 0], [1, 0, 0]], atol=1e-6)
     assert arm.reach_mm >= np.linalg.norm(p[0] - arm.shoulder_mm)
     # FK leaves the arm at the last configuration, which reads back as set
@@ -45,12 +54,58 @@ def test_arm6_model_is_indy7_class(world):
     np.testing.assert_allclose(arm.tcp()[0], p_q, atol=1e-9)
 
 
+def test_a_tcp_offset_on_a_bare_flange_is_the_nozzle_link_of_the_urdf(world):
+    # the built-in valve is a chain of fixed links from the flange to the tip: the same TCP given
+    # as an offset and a turn from the flange (URDF rpy: about fixed x, then y, then z) is that
+    # link, at any configuration
+    tip = load_arm(world)
+    flange = load_arm(world, DEFAULT_URDF, "flange", tcp_offset_mm=(-150.0, 0.0, 80.0),
+                      tcp_rpy_deg=(0.0, -90.0, 0.0))
+    q = np.random.default_rng(3).uniform(-2, 2, (20, 6))
+    (pa, ra), (pb, rb) = fk(tip, q), fk(flange, q)
+    np.testing.assert_allclose(pb, pa, atol=1e-3)
+    np.testing.assert_allclose(rb, ra, atol=1e-6)
+    offset, rot = tcp_frame((1.0, 2.0, 3.0), (90.0, 0.0, 90.0))
+    np.testing.assert_allclose(rot, [[0, 0, 1], [1, 0, 0], [0, 1, 0]], atol=1e-12)  # Rz Ry Rx
+    # the reach bound covers the offset TCP
+    far = np.linalg.norm(fk(flange, q)[0] - flange.shoulder_mm, axis=1).max()
+    assert far <= flange.reach_mm
+
+
+def test_urdf_inertia_placeholders_are_replaced_and_real_ones_kept(world):
+    # xarm6: PyBullet zeroes link2's and link3's tensors (they break the triangle inequality);
+    # panda: 0.1 kg m^2 on every link whatever its mass
+    for urdf, tool, fixed in ((XARM, "link6", ("link2", "link3")),
+                              (PANDA, "panda_hand", ("panda_link1", "panda_link7"))):
+        arm = load_arm(world, urdf, tool)
+        names = {j.link_name: j.index for j in world.joint_infos(arm.body)}
+        for name in fixed:
+            mass, moments = world.inertia(arm.body, names[name])
+            assert mass > 0 and np.all(moments > 0) and moments.max() < 0.05, name
+    # the Indy7's published tensors and the KUKA's stay as the URDF gives them
+    indy = load_arm(world)
+    assert world.inertia(indy.body, 1)[1].max() == pytest.approx(0.17272, abs=1e-6)  # link2: iyy
+    kuka = load_arm(world, KUKA, "lbr_iiwa_link_7")
+    np.testing.assert_allclose(world.inertia(kuka.body, 0)[1], [0.1, 0.09, 0.02], atol=1e-9)
+
+
+def test_a_copy_of_a_urdf_is_the_same_arm(world, tmp_path):
+    copy = tmp_path / "elsewhere" / "my_arm.urdf"
+    copy.parent.mkdir()
+    shutil.copy(DEFAULT_URDF, copy)
+    a, b = load_arm(world, DEFAULT_URDF), load_arm(world, copy)
+    assert a.home_rad is None and b.home_rad is None  # nothing chosen by the file's path
+    for name in ("lower_rad", "upper_rad", "velocity_limit", "effort_limit", "shoulder_mm"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert a.reach_mm == b.reach_mm and a.joint_names == b.joint_names
+
+
 def test_missing_tool_link_names_the_link_and_lists_the_links(world):
-    with pytest.raises(RobotModelError, match=r"no link named 'flange'.*base_link \(base\), "
+    with pytest.raises(RobotModelError, match=r"no link named 'wrist'.*link0 \(base\), "
                                               r"link1, .*nozzle, tcp"):
-        load_arm(world, DEFAULT_URDF, "flange")
-    with pytest.raises(RobotModelError, match="'base_link' is the fixed base"):
-        load_arm(world, DEFAULT_URDF, "base_link")
+        load_arm(world, DEFAULT_URDF, "wrist")
+    with pytest.raises(RobotModelError, match="'link0' is the fixed base"):
+        load_arm(world, DEFAULT_URDF, "link0")
     with pytest.raises(RobotModelError, match="no such URDF file"):
         load_arm(world, "no/such/arm.urdf")
     n = len(world.bodies())

@@ -71,17 +71,21 @@ def test_ik_stops_at_the_sample_that_leaves_the_workspace(station):
     _, arm, jt = station
     p = jt.tcp_mm[:600].copy()
     p[300:] = np.linspace(p[299], [800.0, 450.0, 25.0], 300)  # across the belt, away from the arm
-    with pytest.raises(ReachError, match=r"sample \d+ at .*out of reach: no IK solution") as exc:
-        solve_ik(arm, p, jt.tcp_rot[:600])
-    assert 300 < exc.value.index < 600 and exc.value.reason == "out of reach"
-    assert np.linalg.norm(p[exc.value.index] - p[299]) > 100
+    # from the start the arm had for the loop, and searching its own start (which already sees
+    # that no start follows this path to its end)
+    for q0 in (jt.q_rad[0], None):
+        with pytest.raises(ReachError, match=r"sample \d+ at .*out of reach: .*no IK solution"
+                           r" continues") as exc:
+            solve_ik(arm, p, jt.tcp_rot[:600], q0=q0)
+        assert 300 < exc.value.index < 600 and exc.value.reason == "out of reach"
+        assert np.linalg.norm(p[exc.value.index] - p[299]) > 100
 
 
 def test_ik_names_a_joint_held_at_its_limit(station):
     _, arm, jt = station
     tight = dataclasses.replace(arm, lower_rad=np.r_[-0.05, arm.lower_rad[1:]],
                                 upper_rad=np.r_[0.05, arm.upper_rad[1:]])
-    with pytest.raises(ReachError, match=r"joint limit: 'joint1' is held at its (lower|upper) "
+    with pytest.raises(ReachError, match=r"joint limit: 'joint0' is held at its (lower|upper) "
                                          r"limit") as exc:
         solve_ik(tight, jt.tcp_mm[::20], jt.tcp_rot[::20], q0=np.r_[0.0, jt.q_rad[0, 1:]])
     assert exc.value.reason == "joint limit"

@@ -78,8 +78,8 @@ def test_stretched_straight_up_the_nozzle_tip_is_where_the_chain_puts_it(indy7):
     _, arm = indy7
     p, r = fk(arm, np.zeros(6))
     # flange 1327.5 mm up (299.5 + 450 + 350 + 168 + 60), 186.5 mm to the side (109 - 30.5 - 75
-    # + 114 + 69); the valve puts the tip 80 mm beyond it and 100 mm off its axis
-    np.testing.assert_allclose(p[0], [-100.0, -186.5, 1327.5 + 80.0], atol=1e-3)
+    # + 114 + 69); the valve puts the tip 80 mm beyond it and 150 mm off its axis
+    np.testing.assert_allclose(p[0], [-150.0, -186.5, 1327.5 + 80.0], atol=1e-3)
     np.testing.assert_allclose(r[0], [[0, 0, -1], [0, 1, 0], [1, 0, 0]], atol=1e-6)
     assert arm.reach_mm >= np.linalg.norm(p[0] - arm.shoulder_mm)
 

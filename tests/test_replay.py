@@ -27,7 +27,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from cell.arm import ARM6_HOME_RAD, DEFAULT_URDF, fk
+from cell.arm import DEFAULT_URDF, fk
 from cell.cellrun import RunSettings, run_cell
 from cell.cli import main
 from cell.errors import InputError, OutputExistsError, RobotModelError
@@ -49,6 +49,7 @@ PB = Path(pybullet_data.getDataPath())
 KUKA, XARM = PB / "kuka_iiwa" / "model.urdf", PB / "xarm" / "xarm6_robot.urdf"
 ARTIFACTS = Path(__file__).parent / "artifacts"
 LAYOUT = CellLayout()
+HOME_RAD = (0.3, -1.1, -1.25, 1.9, 1.87, 2.4)  # the built-in Indy7, nozzle down over the station
 VENDOR = Path(__file__).parents[1] / "cell" / "_vendor" / "three"
 
 
@@ -61,7 +62,7 @@ def make_scene(urdf=DEFAULT_URDF, tool="tcp", **changes) -> ReplayScene:
     th = np.linspace(0.0, 2 * np.pi, 50, endpoint=False)
     path = np.column_stack([LAYOUT.station_x_mm + 90 * np.cos(th), 30 * np.sin(th), np.full(50, 20.0)])
     t = np.linspace(0.0, 2.0, 21)
-    home = np.array(ARM6_HOME_RAD) if len(names) == 6 else np.zeros(len(names))
+    home = np.array(HOME_RAD) if len(names) == 6 else np.zeros(len(names))
     q = home + np.outer(np.sin(np.pi * t), np.eye(len(names))[0] * 0.3)
     scene = ReplayScene(
         belt_centre_mm=(300.0, 0.0, -5.0), belt_size_mm=(2000.0, 400.0, 10.0),
@@ -120,12 +121,12 @@ def test_duration_runs_to_the_last_landing(scene):
 
 
 def test_chain_joints_follow_the_urdf_to_the_tool():
-    assert chain_joints(DEFAULT_URDF, "tcp") == tuple(f"joint{k}" for k in range(1, 7))
+    assert chain_joints(DEFAULT_URDF, "tcp") == tuple(f"joint{k}" for k in range(6))
     assert chain_joints(KUKA, "lbr_iiwa_link_7") == tuple(f"lbr_iiwa_joint_{k}" for k in range(1, 8))
     assert chain_joints(KUKA, "lbr_iiwa_link_3") == ("lbr_iiwa_joint_1", "lbr_iiwa_joint_2",
                                                      "lbr_iiwa_joint_3")
-    with pytest.raises(RobotModelError, match="no link named 'flange'; its links are: base_link"):
-        chain_joints(DEFAULT_URDF, "flange")
+    with pytest.raises(RobotModelError, match="no link named 'wrist'; its links are: link0"):
+        chain_joints(DEFAULT_URDF, "wrist")
 
 
 # -- forward kinematics ------------------------------------------------------------------------
@@ -162,11 +163,11 @@ def test_frames_span_the_timeline_evenly(scene):
     times, links, poses = arm_frames(scene, fps=30.0)
     assert times[0] == 0.0 and times[-1] == pytest.approx(2.1)
     assert np.diff(times).max() <= 1 / 30 + 1e-12 and len(times) == 64
-    assert links[0] == "base_link" and poses.shape == (64, 11, 4, 4)
+    assert links[0] == "link0" and poses.shape == (64, 12, 4, 4)
     np.testing.assert_allclose(poses[:, 0], np.broadcast_to(poses[0, 0], (64, 4, 4)))  # fixed base
-    with pytest.raises(RobotModelError, match="no link.*flange"):
-        arm_frames(scene, links=("flange",))
-    still = make_scene(t_s=[0.0], q_rad=[ARM6_HOME_RAD], droplets_mm=np.empty((0, 3)), droplet_t_s=[])
+    with pytest.raises(RobotModelError, match="no link.*wrist"):
+        arm_frames(scene, links=("wrist",))
+    still = make_scene(t_s=[0.0], q_rad=[HOME_RAD], droplets_mm=np.empty((0, 3)), droplet_t_s=[])
     times, _, poses = arm_frames(still)  # one joint sample: two equal frames, 1/30 s apart
     assert times.tolist() == pytest.approx([0.0, 1 / 30]) and np.array_equal(poses[0], poses[1])
 
@@ -187,7 +188,7 @@ def test_page_is_self_contained_and_holds_the_scene(tmp_path, scene):
     np.testing.assert_allclose(drops, scene.path_mm, atol=1e-4)
     assert data["droplets"]["rgb"] == list(BEAD_RGB)
     links = [link["name"] for link in data["arm"]["links"]]
-    assert links[:2] == ["base_link", "link1"] and "tcp" not in links  # tcp has no visual
+    assert links[:2] == ["link0", "link1"] and "tcp" not in links  # tcp has no visual
     poses = f32(data["arm"]["poses"], 7).reshape(data["frames"], len(links), 7)
     np.testing.assert_allclose(np.linalg.norm(poses[..., 3:], axis=2), 1.0, atol=1e-6)
     np.testing.assert_allclose(poses[0, 0, :3], LAYOUT.base_position_mm, atol=1e-3)

@@ -35,7 +35,7 @@ def test_wheel_installs_and_runs_a_cycle_from_elsewhere(tmp_path):
     work = tmp_path / "elsewhere"
     work.mkdir()
     where = subprocess.check_output([str(py), "-c", "import cell, cell.resources as r; "
-                                     "print(cell.__file__); print(r.urdf_path('arm6.urdf'))"],
+                                     "print(cell.__file__); print(r.urdf_path('indy7.urdf'))"],
                                     cwd=work, env=env, text=True).split()
     assert all(str(site) in w for w in where), where  # the installed copy, not the repo's
     proc = subprocess.run([str(env_dir / "bin" / "solecell"), "run", "--out", "run", "--n", "43",

@@ -84,7 +84,8 @@ def test_position_control_reads_the_link_after_every_step(world):
     from cell.arm import DEFAULT_URDF, load_arm
 
     arm = load_arm(world, DEFAULT_URDF)
-    q0 = arm.home_rad
+    q0 = np.array([0.3, -1.1, -1.25, 1.9, 1.87, 2.4])  # nozzle down over the station
+    arm.set_joints(q0)
     m = 200
     targets = q0 + np.linspace(0.0, 0.1, m)[:, None] * np.r_[1.0, 0, 0, 0, 0, 0]
     rates = np.gradient(targets, world.timestep_s, axis=0)
@@ -102,6 +103,41 @@ def test_position_control_reads_the_link_after_every_step(world):
     radius = np.linalg.norm((pos[-1] - arm.base_position_mm)[:2])
     speed = np.linalg.norm(vel[m // 2])
     assert speed == pytest.approx(radius * 0.1 / (m * world.timestep_s), rel=0.05)
+
+
+def test_closest_points_between_bodies_and_links(world):
+    a = world.add_box((100.0, 100.0, 100.0), (0.0, 0.0, 0.0))
+    b = world.add_box((20.0, 20.0, 20.0), (0.0, 0.0, 50.0 + 7.0 + 10.0))  # 7 mm above a
+    cp = world.closest_points(a, b, 10.0)
+    assert len(cp.distance_mm) >= 1 and cp.distance_mm.min() == pytest.approx(7.0, abs=1e-3)
+    np.testing.assert_allclose(cp.position_a_mm[np.argmin(cp.distance_mm)][2], 50.0, atol=1e-3)
+    assert cp.link_a.tolist() == cp.link_b.tolist() == [-1] * len(cp.distance_mm)
+    assert len(world.closest_points(a, b, 5.0).distance_mm) == 0  # farther than asked
+    world.set_pose(b, (0.0, 0.0, 50.0 + 10.0 - 3.0))  # 3 mm into a
+    assert world.closest_points(a, b, 1.0).distance_mm.min() == pytest.approx(-3.0, abs=1e-3)
+    lo, hi = world.link_aabbs(a, [-1])
+    np.testing.assert_allclose([lo[0], hi[0]], [[-50.0] * 3, [50.0] * 3], atol=0.1)
+    assert world.has_collision_shape(a)
+
+
+def test_inertia_and_inverse_dynamics_of_a_pendulum(world, tmp_path):
+    # a 2 kg point-like bob 0.5 m out on a horizontal arm: holding it takes m g l = 9.81 N m
+    path = tmp_path / "pendulum.urdf"
+    path.write_text(
+        '<robot name="p"><link name="base"/><link name="bob"><inertial><origin xyz="0.5 0 0"/>'
+        '<mass value="2"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/>'
+        '</inertial></link><joint name="j" type="revolute"><parent link="base"/>'
+        '<child link="bob"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="50" '
+        'velocity="2"/></joint></robot>')
+    body = world.load_urdf(path, inertia_from_file=True)
+    mass, moments = world.inertia(body, 0)
+    assert mass == 2.0 and moments == pytest.approx([1e-4] * 3)
+    tau = world.inverse_dynamics(body, [0.0], [0.0], [0.0])
+    assert abs(tau[0]) == pytest.approx(2.0 * 9.81 * 0.5, rel=1e-6)
+    tau = world.inverse_dynamics(body, [np.pi / 2], [0.0], [3.0])  # hanging: I alpha only
+    assert abs(tau[0]) == pytest.approx((2.0 * 0.25 + 1e-4) * 3.0, rel=1e-3)
+    world.set_inertia(body, 0, [0.3, 0.2, 0.1])
+    assert world.inertia(body, 0)[1] == pytest.approx([0.3, 0.2, 0.1])
 
 
 def _pybullet_importers() -> set[str]:

@@ -290,24 +290,24 @@
   </joint>
   <link name="dispenser">
     <inertial>
-      <origin xyz="0.0000 0.0000 0.0100" rpy="0 0 0"/>
+      <origin xyz="0.0000 0.0000 0.0350" rpy="0 0 0"/>
       <mass value="0.6"/>
-      <inertia ixx="0.00059375" ixy="0" ixz="0" iyy="0.00059375" iyz="0" izz="0.0001875"/>
+      <inertia ixx="0.00121875" ixy="0" ixz="0" iyy="0.00121875" iyz="0" izz="0.0001875"/>
     </inertial>
     <visual>
-      <origin xyz="0.0000 0.0000 0.0100" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0250" length="0.1000"/></geometry>
+      <origin xyz="0.0000 0.0000 0.0350" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0250" length="0.1500"/></geometry>
       <material name="dark"/>
     </visual>
     <collision>
-      <origin xyz="0.0000 0.0000 0.0100" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.0250" length="0.1000"/></geometry>
+      <origin xyz="0.0000 0.0000 0.0350" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0250" length="0.1500"/></geometry>
     </collision>
   </link>
   <joint name="nozzle_mount" type="fixed">
     <parent link="dispenser"/>
     <child link="nozzle"/>
-    <origin xyz="0.0000 0.0000 0.0600" rpy="0 0 0"/>
+    <origin xyz="0.0000 0.0000 0.1100" rpy="0 0 0"/>
   </joint>
   <link name="nozzle">
     <inertial>

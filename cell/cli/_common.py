@@ -64,6 +64,8 @@ def setting(proto, path: str):
 def _show(value) -> str:
     if isinstance(value, float):
         return f"{value:g}"
+    if isinstance(value, tuple):  # an nargs option: its values as typed
+        return " ".join(_show(v) for v in value)
     return "none" if value is None else str(value)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from ._common import (
     add_setting_options,
     apply_setting_options,
+    finite_float,
     nonnegative_float,
     option_for,
     positive_float,
@@ -56,7 +57,30 @@ def options() -> dict:
                        dict(type=nonnegative_float, metavar="MM")),
         "--urdf": ("robot.urdf", "another arm URDF (with --tool-link); none = the built-in arm",
                    dict(metavar="PATH")),
-        "--tool-link": ("robot.tool_link", "the URDF's TCP link", dict(metavar="NAME")),
+        "--tool-link": ("robot.tool_link", "the URDF link the tool is on", dict(metavar="NAME")),
+        "--tcp-offset": ("robot.tcp_offset_mm", "the nozzle tip in the tool link's frame [mm]",
+                         dict(nargs=3, type=finite_float, metavar=("X", "Y", "Z"))),
+        "--tcp-rpy": ("robot.tcp_rpy_deg", "the nozzle frame's roll, pitch, yaw in the tool "
+                      "link's frame [deg]", dict(nargs=3, type=finite_float,
+                                                 metavar=("R", "P", "Y"))),
+        "--home": ("robot.home_rad", "the start configuration [rad], base joint first; none = "
+                   "searched along the path", dict(nargs="+", type=finite_float, metavar="Q")),
+        "--position-gain": ("robot.position_gain_1_s", "servo position gain [1/s]",
+                            dict(type=positive_float, metavar="PER_S")),
+        "--velocity-gain": ("robot.velocity_gain", "servo velocity gain 0..1",
+                            dict(type=unit_float)),
+        "--joint-accel": ("robot.joint_acceleration_limit_rad_s2", "joint acceleration limits "
+                          "[rad/s^2], one per joint; none = 10 each",
+                          dict(nargs="+", type=positive_float, metavar="A")),
+        "--base-position": ("layout.base_position_mm", "the arm base's origin, world frame [mm]",
+                            dict(nargs=3, type=finite_float, metavar=("X", "Y", "Z"))),
+        "--base-quat": ("layout.base_orientation_xyzw", "the arm base's orientation, world frame "
+                        "(quaternion x y z w)", dict(nargs=4, type=finite_float,
+                                                     metavar=("X", "Y", "Z", "W"))),
+        "--collisions": ("collisions.enabled", "check the arm's path for collisions before "
+                         "execution", {}),
+        "--clearance-warn": ("collisions.warn_clearance_mm", "warn for a clearance under this "
+                             "[mm]", dict(type=positive_float, metavar="MM")),
     }
 
 
