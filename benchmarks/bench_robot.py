@@ -8,7 +8,10 @@ trajectory under position control at 1 ms steps and is compared with real time a
 
 It also prices the IK's direct PyBullet layer (``cell.ik``): one FK call of its inner loop
 against the same FK through :class:`cell.world.World`'s mm-valued methods
-(``set_joint_positions`` + ``link_poses``), times the FK calls a DLS sample makes.
+(``set_joint_positions`` + ``link_poses``), times the FK calls a DLS sample makes; and the work
+around the IK, each against the DLS IK's time: the search for the start configuration
+(``cell.startpose``), the collision check of the joint path against the stand, the belt and a
+sole-sized block (``cell.collisions``), and the motor-torque check (``cell.execute``).
 
 Run: ``.venv/bin/python benchmarks/bench_robot.py [--repeat 3]``. Timings on a shared machine are
 noisy: read the ratios, which are measured in the same run (and times are CPU times).
@@ -22,8 +25,10 @@ from unittest import mock
 
 import numpy as np
 
-from cell.execute import execute
+from cell.collisions import Clearances, check_path, surface_points
+from cell.execute import execute, torque_demand
 from cell.ik import _Kinematics, solve_ik
+from cell.startpose import find_start
 from cell.station import CellLayout, load_station
 from cell.toolframes import nozzle_down
 from cell.world import M_PER_MM, World
@@ -73,17 +78,20 @@ def main(argv=None) -> int:
         arm = load_station(world)
         n = len(t)
         print(f"task: {n} samples over {t[-1]:.2f} s ({arm.urdf.name}, {arm.dof} joints)")
+        q0 = find_start(arm, pos, rot).q_rad  # the same seed for both methods
 
         res = {}
         for method in ("dls", "pybullet"):
-            wall, jt = best_of(args.repeat, lambda m=method: solve_ik(arm, pos, rot, t_s=t, method=m))
+            wall, jt = best_of(args.repeat, lambda m=method: solve_ik(arm, pos, rot, t_s=t, method=m,
+                                                                      q0=q0))
             res[method] = wall
             print(f"IK {method:9s}: {n / wall:8.0f} samples/s  (residual max "
                   f"{jt.position_residual_mm.max():.1e} mm / {jt.orientation_residual_deg.max():.1e}"
                   " deg)")
         print(f"IK dls / pybullet speed ratio: {res['pybullet'] / res['dls']:.2f}x")
 
-        jt = solve_ik(arm, pos, rot, t_s=t)
+        jt = solve_ik(arm, pos, rot, t_s=t, q0=q0)
+        around_the_ik(world, arm, pos, rot, jt, res["dls"], args.repeat)
         steps = int(round(jt.duration / world.timestep_s))
 
         def bare():
@@ -111,7 +119,7 @@ def main(argv=None) -> int:
 def fk_routing(world, arm, pos, rot, t, ik_wall, repeat, calls=20000):
     """The IK's FK call direct vs through World's mm methods, and its share of a DLS sample."""
     kin = _Kinematics(arm)
-    q = np.asarray(arm.home_rad)
+    q = arm.joints()
     body, joints, tool = arm.body, arm.joint_indices, [arm.tool_index]
 
     def direct():
@@ -133,7 +141,7 @@ def fk_routing(world, arm, pos, rot, t, ik_wall, repeat, calls=20000):
         return pose(self, q)
 
     with mock.patch.object(_Kinematics, "pose", counted):
-        solve_ik(arm, pos, rot, t_s=t)
+        solve_ik(arm, pos, rot, t_s=t, q0=q)
     per_sample = n_fk / len(t)
     wall_d, _ = best_of(repeat, direct)
     wall_w, _ = best_of(repeat, through_world)
@@ -142,6 +150,25 @@ def fk_routing(world, arm, pos, rot, t, ik_wall, repeat, calls=20000):
     print(f"IK's FK call: direct {d_us:.2f} us, through World {w_us:.2f} us "
           f"({w_us / d_us:.2f}x); {per_sample:.2f} FK calls a sample: through World the DLS IK "
           f"would take {100 * share:+.1f} % (FK alone; the Jacobian calls would add more)")
+
+
+def around_the_ik(world, arm, pos, rot, jt, ik_wall, repeat):
+    """The start search, the collision check and the torque check, against the DLS IK's time."""
+    import trimesh
+
+    belt = world.add_box((2000.0, 400.0, 100.0), (300.0, 0.0, -50.0))
+    block = trimesh.creation.box(extents=(290.0, 105.0, 25.0))  # the sole's size, 25 mm high
+    sole = surface_points(block.vertices + [800.0, 0.0, 12.5], block.faces)
+    scene = Clearances(arm, {"stand": arm.mount, "belt": belt}, parts={"sole": sole},
+                       mount="stand")
+    wall_s, _ = best_of(repeat, lambda: find_start(arm, pos, rot, clearances=scene))
+    wall_c, cl = best_of(repeat, lambda: check_path(scene, jt.q_rad))
+    wall_t, _ = best_of(repeat, lambda: torque_demand(arm, jt))
+    print(f"start search     : {wall_s:.3f} s ({wall_s / ik_wall:.2f}x the DLS IK)")
+    print(f"collision check  : {wall_c:.3f} s ({wall_c / ik_wall:.2f}x the DLS IK; "
+          f"{len(cl.samples)} of {len(jt.t_s)} samples, {len(sole)} points on the block)")
+    print(f"torque check     : {wall_t:.3f} s ({wall_t / ik_wall:.2f}x the DLS IK)")
+    world.remove(belt)
 
 
 if __name__ == "__main__":

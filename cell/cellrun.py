@@ -484,8 +484,7 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
             st["bead"].pop("model", None)
     finally:
         stage.close()
-    warnings = _warnings(settings, traj, jt, clearance, log, deposit)
-    warnings += demand.warnings(jt.joint_names)
+    warnings = _warnings(settings, traj, jt, clearance, log, deposit, demand)
     for w in warnings:
         logger.warning(w)
     return CellResult(settings, sole, pose, scan, knots, knot_sets, traj, jt, log, deposit, report,
@@ -652,16 +651,18 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
 
 
 CHATTER_FRACTION = 0.05
-"""Measured TCP speed off the plan by more than this fraction of the plan's top speed: servo
-chatter (a warning)."""
+"""Measured TCP speed off the plan by more than this fraction of the plan's top speed: a warning
+(servo chatter, or motors that cannot follow)."""
 
 
-def _warnings(settings: RunSettings, traj, jt, clearance, log, deposit) -> list[str]:
+def _warnings(settings: RunSettings, traj, jt, clearance, log, deposit, demand) -> list[str]:
     """One line per thing a user must know about a finished cycle: re-timing, clearances under
-    the warning distance, servo chatter, pump saturation."""
+    the warning distance, the TCP speed off the plan (servo chatter, or motors at their torque
+    limits: named), pump saturation."""
     from .execute import SPEED_WINDOW_S
 
     out = []
+    motors = demand.warnings(jt.joint_names)
     if jt.slowed:
         out.append(f"re-timed: the joints' velocity limits slowed the plan by {jt.slowdown:.3f}x "
                    f"(planned {traj.duration:.3f} s, executed {jt.duration:.3f} s)")
@@ -670,12 +671,17 @@ def _warnings(settings: RunSettings, traj, jt, clearance, log, deposit) -> list[
     dev = log.speed_deviation
     if dev.size and dev.max() > CHATTER_FRACTION:
         k = int(np.argmax(dev))
-        out.append(f"servo chatter: the measured TCP speed is off the plan by up to "
+        often = float(np.mean(dev > CHATTER_FRACTION))
+        # off the plan most of the time: the servos shake; at moments: look at the motors
+        why = ("motors at their torque limits (below)" if motors and often < 0.1 else
+               "servo chatter: try other servo gains (robot.position_gain_1_s, "
+               "robot.velocity_gain)")
+        out.append(f"TCP speed: the measured TCP speed is off the plan by up to "
                    f"{100 * dev[k]:.0f} % of its top speed at t = {log.t_s[k]:.3f} s "
-                   f"({100 * np.mean(dev > CHATTER_FRACTION):.1f} % of the time over "
+                   f"({100 * often:.1f} % of the time over "
                    f"{100 * CHATTER_FRACTION:.0f} %, speeds averaged over "
-                   f"{1000 * SPEED_WINDOW_S:.0f} ms): try other servo gains "
-                   "(robot.position_gain_1_s, robot.velocity_gain)")
+                   f"{1000 * SPEED_WINDOW_S:.0f} ms): {why}")
+    out += motors
     under = float(getattr(deposit, "underdosed_length_mm", 0.0))
     if under > 0:  # reported by dispensers that count it (speed-synchronised flow at its cap)
         out.append(f"pump saturation: the speed-synchronised flow was held at its cap "

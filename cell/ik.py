@@ -410,9 +410,16 @@ def _solve_samples(arm, p_mm, r, t_s, q_seed, method, tol_mm, tol_deg, max_iter,
     pull = (limit_pull(lo, hi, NULL_SPACE_SPEED * arm.velocity_limit * dt) if arm.dof > 6
             else None)
     for k in tqdm(range(n), disable=not progress, desc="IK", unit="sample"):
-        # a redundant arm starts from the last solution: extrapolated, the null-space steps
-        # would add up sample after sample (the Panda's first joint raced to 1.2x its limit)
-        guess = q if k < 2 or pull is not None else np.clip(2 * q - q_prev, lo, hi)
+        if k < 2:
+            guess = q
+        elif pull is None:
+            guess = np.clip(2 * q - q_prev, lo, hi)
+        else:  # only the last step's motion of the TCP is extrapolated: its null-space part
+            # would add up sample after sample (the Panda's first joint raced to 1.2x its limit)
+            j = kin.jacobian(q)
+            v = q - q_prev
+            guess = np.clip(q + j.T @ np.linalg.solve(j @ j.T + damping ** 2 * np.eye(6), j @ v),
+                            lo, hi)
         iters = 10 * max_iter if k == 0 else max_iter
         if k == 0 and method == "dls":
             guess = _first_guess(kin, p_m[0], r[0], guess, lo, hi, damping, opts)

@@ -21,10 +21,49 @@ from cell.profile import RobotProfile
 from cell.scanner import ScannerConfig
 from cell.world import World
 
-pytestmark = pytest.mark.slow
 QUICK = RunSettings(scanner=ScannerConfig(spacing_mm=0.5, rate_hz=250.0))
 
 
+def test_warnings_name_retiming_clearance_speed_torque_and_pump_saturation():
+    from types import SimpleNamespace as NS
+
+    from cell.cellrun import _warnings
+    from cell.collisions import Clearance
+    from cell.execute import TorqueDemand, TrackingLog
+
+    t = np.arange(1, 1001) * 1e-3
+    cmd = np.column_stack([100.0 * t, np.zeros((1000, 2))])
+    vel = np.column_stack([np.where((t > 0.4) & (t < 0.45), 130.0, 100.0),  # 30 % fast a while
+                           np.zeros((1000, 2))])
+    rot = np.broadcast_to(np.eye(3), (1000, 3, 3))
+    log = TrackingLog(t, cmd, rot, vel, cmd, rot, 1.0)
+    jt = NS(slowed=True, slowdown=1.25, duration=1.25, joint_names=("j1", "j2"))
+    clear = Clearance({"sole": 2.0, "self": None}, {"sole": "link5", "self": None},
+                      {"sole": 812, "self": None}, np.arange(3), 5.0)
+    deposit = NS(underdosed_length_mm=12.5, missing_volume_mm3=0.75)  # a dispenser that counts it
+    hot = TorqueDemand(np.array([0.4, 2.5]), np.array([3, 40]), np.array([10.0, 50.0]),
+                       np.array([5.0, 900.0]))
+    lines = _warnings(QUICK, NS(duration=1.0), jt, clear, log, deposit, hot)
+    assert [x.split(":")[0] for x in lines] == ["re-timed", "clearance", "TCP speed",
+                                                "motor torque", "pump saturation"]
+    assert "slowed the plan by 1.250x" in lines[0]
+    assert lines[1] == "clearance: link link5 passes 2.0 mm from the sole at sample 812 (under 5 mm)"
+    assert "off the plan by up to 30 %" in lines[2] and "torque limits" in lines[2]
+    assert "'j2' 50 N m (2.5x its limit, sample 40)" in lines[3]
+    assert "12.5 mm of the path, 0.75 mm³ of glue short" in lines[4]
+    shaky = TrackingLog(t, cmd, rot, np.column_stack([100.0 + 30.0 * (np.arange(1000) // 40 % 2),
+                                                      np.zeros((1000, 2))]), cmd, rot, 1.0)
+    (line,) = [x for x in _warnings(QUICK, NS(duration=1.0), jt, None, shaky, NS(), hot)
+               if x.startswith("TCP speed")]
+    assert "servo chatter: try other servo gains" in line  # off the plan half the time
+    calm = TorqueDemand(np.array([0.4, 0.5]), np.zeros(2, int), np.zeros(2), np.zeros(2))
+    quiet = _warnings(QUICK, NS(duration=1.0), NS(slowed=False, joint_names=("j1", "j2")), None,
+                      TrackingLog(t, cmd, rot, np.gradient(cmd, t, axis=0), cmd, rot, 1.0),
+                      NS(), calm)
+    assert quiet == []  # nothing to say: nothing said (a dispenser that does not count saturation)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(arm_profiles()))
 def test_each_arm_runs_the_default_cycle_or_names_the_cause(name, tmp_path):
     profile, layout = arm_profiles()[name]
@@ -50,6 +89,7 @@ def test_each_arm_runs_the_default_cycle_or_names_the_cause(name, tmp_path):
     assert all(f"**Warning:** {w}" in report for w in res.warnings)
 
 
+@pytest.mark.slow
 def test_a_copy_of_the_built_in_urdf_gives_the_same_cycle(tmp_path):
     copy = tmp_path / "mine" / "robot.urdf"
     copy.parent.mkdir()
@@ -64,6 +104,7 @@ def test_a_copy_of_the_built_in_urdf_gives_the_same_cycle(tmp_path):
     assert a.summary == b.summary
 
 
+@pytest.mark.slow
 def test_a_collision_stops_the_run_naming_link_body_and_sample(tmp_path, capsys):
     # the nozzle tilted 30 deg toward the inside of the loop: the valve leans out over the rim
     # and the wrist housing goes down into the belt beside the sole (42 mm deep at the start)
@@ -86,6 +127,7 @@ def test_a_collision_stops_the_run_naming_link_body_and_sample(tmp_path, capsys)
         assert "collisions" not in simulate(unchecked, w).stages
 
 
+@pytest.mark.slow
 def test_the_check_sees_the_wrist_over_the_heel_with_the_short_valve(tmp_path):
     # the valve the Indy7 carried before (tip 100 mm off the flange axis, not 150): at the toe,
     # where the nozzle tilts with the toe spring, its wrist housing dips into the sole's heel
@@ -107,3 +149,16 @@ def test_the_check_sees_the_wrist_over_the_heel_with_the_short_valve(tmp_path):
         res = simulate(dataclasses.replace(RunSettings(), robot=RobotProfile(urdf=str(urdf))), w)
     (line,) = [x for x in res.warnings if x.startswith("clearance:")]
     assert "link link5 passes" in line and "from the sole" in line
+
+
+@pytest.mark.slow
+def test_the_xarm6_wrist_chatters_under_soft_servos(tmp_path):
+    # its light wrist needs velocity gain 1 (its profile): with 0.3 the TCP shakes along
+    profile, layout = arm_profiles()["xarm6"]
+    soft = dataclasses.replace(QUICK, robot=dataclasses.replace(profile, velocity_gain=0.3),
+                               layout=layout)
+    with World() as w:
+        res = simulate(soft, w)
+    (line,) = [x for x in res.warnings if x.startswith("TCP speed:")]
+    assert "servo chatter: try other servo gains" in line
+    assert res.summary["tcp_speed_error_max"] > 1.0  # the glue sees a TCP at twice its speed

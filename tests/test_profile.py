@@ -94,3 +94,26 @@ def test_bad_cli_values_exit_2_with_one_line(capsys, tmp_path, argv, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 2 and len(err) == 1 and message in err[0], err
     assert not out.exists()
+
+
+def test_the_readme_examples_are_the_tested_profiles():
+    # the README's command line per arm sets what tests/test_arms.py runs
+    import re
+    import shlex
+    from pathlib import Path
+
+    import pybullet_data
+    from robot_cases import arm_profiles
+
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    block = text.split("<!-- robot examples -->", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
+    commands = [" ".join(c.split()) for c in block.replace("\\\n", " ").splitlines()
+                if c.startswith("solecell run")]
+    seen = {}
+    for line in commands:
+        argv = shlex.split(line.split("#")[0].replace("$PB", pybullet_data.getDataPath()))[1:]
+        s = settings_from_args(build_parser().parse_args(argv))
+        seen[re.search(r"--out runs/(\w+)", line).group(1)] = (s.robot, s.layout)
+    profiles = arm_profiles()
+    assert seen == {"indy7": profiles["indy7"], "kuka": profiles["kuka_iiwa"],
+                    "xarm6": profiles["xarm6"], "panda": profiles["panda"]}

@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!-- SoleCell indy7: Neuromeka's Indy7, the arm of the paper's experiment, with its published
-     kinematics, limits and mass data, carrying SoleCell's glue dispensing valve (the tool of
-     urdf/arm6.urdf, unchanged). Units: metres, kilograms, radians.
+     kinematics, limits and mass data, carrying SoleCell's glue dispensing valve. Units: metres,
+     kilograms, radians.
 
      Sources (public; urdf/README.md says what each one confirmed):
        - kinematics (joint origins, axes and frames, flange 0.06 m beyond joint5's frame):
@@ -24,10 +24,11 @@
      (tests/test_indy7.py): J2 axis 0.2995 m above the base, J2 to J3 0.450 m, J3 to the J5 axis
      0.267 + 0.083 m along J4, J5 axis to J6's frame 0.168 m, J4 and J6 axes 0.183 m apart along
      J5 (the offset wrist), the flange ("tcp" in Neuromeka's files, "flange" here) 0.06 m beyond
-     J6's frame. The tool hangs off the flange as on arm6: the TCP is the link "tcp" at the
-     nozzle tip; its z axis points out of the nozzle (the glue exit direction), its x axis along
-     the flange axis: the side-mounted valve puts the tip 80 mm beyond the flange along its axis
-     and 100 mm off it. Tool masses: bracket 0.4 kg, valve 0.6 kg, nozzle 0.02 kg. -->
+     J6's frame. The tool hangs off the flange: the TCP is the link "tcp" at the nozzle tip; its
+     z axis points out of the nozzle (the glue exit direction), its x axis along the flange
+     axis: the side-mounted valve puts the tip 80 mm beyond the flange along its axis and 150 mm
+     off it (so that the wrist clears the sole's heel while the nozzle works the toe: see
+     urdf/README.md). Tool masses: bracket 0.4 kg, valve 0.6 kg, nozzle 0.02 kg. -->
 <robot name="solecell_indy7">
   <material name="white"><color rgba="0.90 0.90 0.92 1"/></material>
   <material name="grey"><color rgba="0.55 0.57 0.60 1"/></material>
@@ -261,7 +262,7 @@
       <inertia ixx="1e-08" ixy="0" ixz="0" iyy="1e-08" iyz="0" izz="1e-08"/>
     </inertial>
   </link>
-  <!-- the dispensing tool of urdf/arm6.urdf, from its flange on -->
+  <!-- the dispensing tool, from the flange on: bracket, valve (150 mm long), nozzle -->
   <joint name="tool_mount" type="fixed">
     <parent link="flange"/>
     <child link="bracket"/>
