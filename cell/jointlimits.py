@@ -73,14 +73,20 @@ class JointMotion:
         normal_smoothing_mm: sigma in [mm] of the Gaussian along the loop that the knots'
             normals and tangents are averaged with before the nozzle frames are splined
             (0: none; see :func:`cell.toolframes.smooth_along`).
+        max_tilt_deg: the most the nozzle leans from vertical in [deg]; steeper (smoothed)
+            normals are leaned back to it (:func:`cell.toolframes.cap_tilt`). The default sole's
+            knots lean up to 12 deg; random soles' toes up to 45 deg, where the Indy7's wrist
+            followed them into the belt or the sole.
     """
 
     on_limit: str = "retime"
     normal_smoothing_mm: float = 8.0
+    max_tilt_deg: float = 20.0
 
     def __post_init__(self):
         check_choice(self.on_limit, "on_limit", JOINT_LIMIT_ACTIONS)
         check_number(self.normal_smoothing_mm, "normal_smoothing_mm", low=0.0, high=100.0)
+        check_number(self.max_tilt_deg, "max_tilt_deg", low=0.0, high=90.0)
 
 
 @dataclass(frozen=True, eq=False)

@@ -322,11 +322,9 @@ def probe_window(settings, y_mm, z_mm: float, x_from_mm: float,
 
 
 def _station_arm(world, layout, robot):
-    from .cellrun import _default_urdf
-    from .station import load_station
+    from .station import load_profile
 
-    return load_station(world, layout, robot.urdf or _default_urdf(), robot.tool_link,
-                        home_rad=robot.home_rad)
+    return load_profile(world, robot, layout)
 
 
 @functools.lru_cache(maxsize=32)

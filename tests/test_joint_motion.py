@@ -67,7 +67,7 @@ def test_default_cycle_moves_the_joints_smoothly(cycle):
     report = (cycle.out_dir / "report.md").read_text()
     assert "## Joints" in report and f"| {names[2]} |" in report
     info = json.loads((cycle.out_dir / "joints.json").read_text())
-    assert info["robot"] == "solecell_arm6" and info["joint_names"] == list(names)
+    assert info["robot"] == "solecell_indy7" and info["joint_names"] == list(names)
 
 
 def test_low_acceleration_limits_retime_the_cycle(tmp_path):

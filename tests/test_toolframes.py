@@ -172,3 +172,33 @@ def test_path_arc_length_runs_along_the_spline():
     u = np.linspace(0, sp.params[-1], 20001)
     chord = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(sp(u), axis=0), axis=1))])
     np.testing.assert_allclose(path_arc_length(sp, u), chord, atol=1e-3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), cap=st.floats(0.0, 90.0))
+def test_cap_tilt_leans_steep_normals_back_in_their_vertical_plane(seed, cap):
+    from cell.toolframes import cap_tilt
+
+    rng = np.random.default_rng(seed)
+    n = rng.normal(size=(50, 3))
+    n[:, 2] = np.abs(n[:, 2]) + 1e-3  # upward normals, as a sole's top surface has
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    out = cap_tilt(n, cap)
+    assert np.allclose(np.linalg.norm(out, axis=1), 1.0)
+    tilt = np.degrees(np.arccos(np.clip(out[:, 2], -1, 1)))
+    assert tilt.max() <= cap + 1e-6
+    under = np.degrees(np.arccos(n[:, 2])) <= cap
+    assert np.allclose(out[under], n[under], rtol=0, atol=1e-12)  # within the cap: untouched
+    # leaned back toward +z in its own vertical plane: the horizontal direction is kept
+    h_in, h_out = n[~under, :2], out[~under, :2]
+    if cap > 1e-3:
+        cross = h_in[:, 0] * h_out[:, 1] - h_in[:, 1] * h_out[:, 0]
+        assert np.allclose(cross, 0.0, atol=1e-9) and np.all(np.sum(h_in * h_out, axis=1) > 0)
+        assert np.allclose(tilt[~under], cap)
+
+
+def test_cap_tilt_refuses_a_cap_outside_0_90():
+    from cell.toolframes import cap_tilt
+
+    with pytest.raises(InputError, match="max_tilt_deg"):
+        cap_tilt(np.array([[0.0, 0.0, 1.0]]), 120.0)

@@ -194,7 +194,7 @@ def run(args) -> int:
         solve_joint_path,
     )
     from ..planner import sample_times
-    from ..station import load_station
+    from ..station import load_profile
     from ..timing import Limits, PhasePlane, UniformScale, phase_plane
     from ..toolframes import nozzle_down, nozzle_frames, offset_along_tool, path_arc_length
     from ..world import World
@@ -231,7 +231,8 @@ def run(args) -> int:
         frames = nozzle_frames(normals[used], tangents[used], s_knots, loop_mm=loop,
                                tilt_deg=s.tilt_deg if args.tilt is None else args.tilt,
                                lead_deg=s.lead_deg if args.lead is None else args.lead,
-                               smoothing_mm=s.joints.normal_smoothing_mm)
+                               smoothing_mm=s.joints.normal_smoothing_mm,
+                               max_tilt_deg=s.joints.max_tilt_deg)
 
         def rotations(uu):
             return frames(path_arc_length(path, uu))
@@ -257,8 +258,7 @@ def run(args) -> int:
             conveyor = DEFAULT_URDF.parent / "conveyor.urdf"
             if conveyor.is_file():
                 world.load_urdf(conveyor)
-        arm = load_station(world, layout, profile.urdf or DEFAULT_URDF, profile.tool_link,
-                           home_rad=profile.home_rad)
+        arm = load_profile(world, profile, layout)
         if knots_w is not None:
             check_reach(arm, knots_w, what="knot")
         grid = _ik_grid(path)
