@@ -18,16 +18,17 @@ import json
 import logging
 import os
 import time
+import warnings as _warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .checks import check_choice, check_int, check_number
+from .checks import check_bool, check_choice, check_int, check_number
 from .conveyor import ConveyorConfig, SolePose
 from .dispenser import GlueConfig
-from .errors import CellError, InputError, OutputExistsError
+from .errors import CellError, CellWarning, InputError
 from .io import atomic_path, write_json
 from .profile import RobotProfile
 from .quality import BeadModel
@@ -42,6 +43,10 @@ __all__ = ["RunSettings", "CellResult", "STAGES", "stage_sole", "stage_scan", "s
 logger = logging.getLogger(__name__)
 
 STAGES = ("sole", "scan", "knots", "plan", "ik", "execute", "bead")
+REFERENCES = {"generated": "true glue path",
+              "given": "glue path from the given rim",
+              "mesh": "glue path from the mesh's top rim (no ground truth given)"}
+"""The bead's reference, by the sole's ``rim_source`` (the headline's ``bead_reference``)."""
 MAX_KNOTS = 10_000
 """The most knots a cycle takes from one scanned rim."""
 MIN_SPEED_MM_S = 5.0
@@ -121,6 +126,8 @@ class RunSettings:
         from .planner import TIMING_LAWS
 
         check_int(self.seed, "seed", low=0)
+        check_bool(self.random_sole, "random_sole")
+        check_bool(self.random_pose, "random_pose")
         check_int(self.n_knots, "n_knots", low=4, high=MAX_KNOTS)
         check_choice(self.knot_spacing, "knot_spacing", KNOT_SPACINGS)
         check_choice(self.timing, "timing", TIMING_LAWS)
@@ -142,8 +149,10 @@ class RunSettings:
                                  f"{type(getattr(self, name)).__name__}")
         if self.mesh is not None and not (isinstance(self.mesh, str) and self.mesh):
             raise InputError(f"mesh must be a file path or none, got {self.mesh!r}")
-        if self.mesh is not None and not Path(self.mesh).is_file():
-            raise InputError(f"mesh {self.mesh}: no such file")
+        if self.mesh is not None:  # missing, a folder, not a mesh, truncated: before any stage
+            from .sole import check_mesh_file
+
+            check_mesh_file(self.mesh)
 
     def to_dict(self) -> dict:
         """Plain JSON-ready values (nested settings as dicts)."""
@@ -157,37 +166,44 @@ class RunSettings:
     @classmethod
     def from_json(cls, path: str | os.PathLike) -> RunSettings:
         """Read a run's ``settings.json``."""
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(f"{path}: no such settings file")
+        from .io import check_readable
+
+        path = check_readable(path, "settings file")
         try:
-            data = json.loads(path.read_text())
-        except ValueError as exc:
-            raise InputError(f"{path}: not JSON ({exc})") from None
+            data = json.loads(path.read_text(encoding="utf-8-sig"))
+        except ValueError as exc:  # UnicodeDecodeError too
+            raise InputError(f"{path}: not JSON ({' '.join(str(exc).split())})") from None
+        if not isinstance(data, dict):
+            raise InputError(f"{path}: expected a JSON object of settings, got "
+                             f"{type(data).__name__}")
         return cls.from_dict(data.get("settings", data))
 
 
-def _from_dict(cls, d, where: str):
-    """A frozen dataclass from a dict, nested dataclass fields rebuilt from their defaults' types."""
+def _from_dict(cls, d, where: str, proto=None):
+    """A frozen dataclass from a dict: the given fields over ``proto`` (default: ``cls()``), so a
+    nested settings object missing from ``d`` keeps the enclosing default's values (the run's
+    glue, say, not GlueConfig's own defaults). Every error is an InputError naming the path."""
     if not isinstance(d, dict):
         raise InputError(f"{where}: expected an object, got {type(d).__name__}")
-    proto = cls()
+    proto = cls() if proto is None else proto
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(d) - names)
     if unknown:
-        raise InputError(f"{where}: unknown setting(s) {', '.join(unknown)}")
+        raise InputError(f"{where}: unknown setting(s) {', '.join(map(str, unknown))}")
     kwargs = {}
     for name, value in d.items():
         default = getattr(proto, name)
         if dataclasses.is_dataclass(default):
-            value = _from_dict(type(default), value, f"{where}.{name}")
+            value = _from_dict(type(default), value, f"{where}.{name}", default)
         elif isinstance(default, tuple) and isinstance(value, list):
             value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
         kwargs[name] = value
     try:
-        return cls(**kwargs)
-    except TypeError as exc:
-        raise InputError(f"{where}: {exc}") from None
+        return dataclasses.replace(proto, **kwargs)
+    except InputError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{where}: {' '.join(str(exc).split())}") from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -253,8 +269,8 @@ def stage_sole(settings: RunSettings, rng_sole: np.random.Generator,
     """The part and its pose on the belt: ``(Sole, SolePose)`` (sole frame, belt frame)."""
     from .sole import load_sole, make_sole
 
-    if settings.mesh:
-        sole = load_sole(settings.mesh)
+    if settings.mesh:  # its glue path: its own top rim, margin_mm inward
+        sole = load_sole(settings.mesh, margin_mm=settings.margin_mm)
     else:
         spec = SoleSpec.random(rng_sole) if settings.random_sole else settings.sole
         sole = make_sole(spec, margin_mm=settings.margin_mm)
@@ -275,22 +291,29 @@ def stage_scan(world, settings: RunSettings, sole, pose: SolePose, rng: np.rando
 def stage_knots(settings: RunSettings, points_belt: np.ndarray, counts: tuple[int, ...]) -> dict:
     """Cloud -> rim -> glue path -> knots with frames: ``{n: Knots}`` for every count (belt frame)."""
     from .knots import resample_knots
+    from .plausible import check_whole_sole
     from .rim import RimSettings, extract_rim, inset_rim
 
     rim_s = RimSettings(noise_mm=min(settings.scanner.noise_mm, 2.0))
     rim = extract_rim(points_belt, rim_s)
+    check_whole_sole(rim.points, points_belt, rim.belt_plane is not None)
     loop = inset_rim(rim, points_belt, settings.margin_mm, rim_s)  # the glue path
     return {n: resample_knots(loop, n, spacing=settings.knot_spacing) for n in dict.fromkeys(counts)}
 
 
 def stage_plan(settings: RunSettings, knots_world: np.ndarray):
     """The TCP trajectory through the knots (world frame): a :class:`~cell.planner.Trajectory`."""
+    from .limits import check_cycle
     from .planner import plan
 
     s = settings
-    return plan(knots_world, beta=s.beta, v_max=s.v_max_mm_s, a_max=s.a_max_mm_s2, timing=s.timing,
+    traj = plan(knots_world, beta=s.beta, v_max=s.v_max_mm_s, a_max=s.a_max_mm_s2, timing=s.timing,
                 closed=True if s.closed == "periodic" else "paper",
                 speed=s.speed_mm_s if s.timing == "constant-speed" else None)
+    cruise = "speed_mm_s" if s.timing == "constant-speed" else "v_max_mm_s"
+    name = cruise if traj.arc_length() / getattr(s, cruise) >= traj.duration / 2 else "a_max_mm_s2"
+    check_cycle(traj.duration, name, getattr(s, name))
+    return traj
 
 
 def stage_ik(world, settings: RunSettings, traj, knots, obstacles: tuple[int, ...]):
@@ -334,14 +357,16 @@ def stage_execute(world, settings: RunSettings, arm, joints, path_length_mm: flo
 
 def stage_bead(settings: RunSettings, sole, pose: SolePose, deposit, knots_belt: np.ndarray):
     """The bead measured along a reference glue path: ``(BeadReport, path (M, 3) sole frame,
-    reference name)``. The reference is the sole's true glue path; a mesh without one is judged
-    against the scanned knots (said so in the name)."""
+    reference name)``. The reference is the sole's glue path, from the part's geometry and
+    independent of the scan: a parametric sole's true one, or a user mesh's from its given rim
+    or its own top rim (:func:`cell.sole.load_sole`); the name says which. Only a sole without
+    any rim falls back on the scanned knots (said so in the name)."""
     from .geometry import loop_length, resample_loop
     from .quality import measure_deposit
 
     if sole.glue_path is not None:
         path, normals, inward = sole.glue_path, sole.glue_normal, sole.glue_inward
-        reference = "true glue path"
+        reference = REFERENCES.get(sole.rim_source, "true glue path")
     else:
         loop = pose.to_sole(knots_belt)
         path = resample_loop(loop, int(np.ceil(loop_length(loop) / 0.5)))  # every ~0.5 mm
@@ -354,12 +379,14 @@ def stage_bead(settings: RunSettings, sole, pose: SolePose, deposit, knots_belt:
 
 class _Stages:
     """Times named stages and reports progress. An error keeps its type and attributes; its
-    message gets the stage's name in front and the stage is set as ``exc.stage``."""
+    message gets the stage's name in front and the stage is set as ``exc.stage``. The stages'
+    :class:`~cell.errors.CellWarning` warnings are kept as lines in ``warnings``."""
 
     def __init__(self, progress: bool):
         from tqdm import tqdm
 
         self.timings: dict[str, float] = {}
+        self.warnings: list[str] = []
         self.bar = tqdm(total=len(STAGES), desc="cell", unit="stage", leave=False,
                         disable=not progress)
 
@@ -368,7 +395,14 @@ class _Stages:
         self.bar.set_description(f"cell: {name}")
         t0 = time.perf_counter()
         try:
-            yield
+            with _warnings.catch_warnings(record=True) as seen:
+                _warnings.simplefilter("always", CellWarning)
+                yield
+            for w in seen:  # others' warnings go on as they came
+                if issubclass(w.category, CellWarning):
+                    self.warnings.append(str(w.message))
+                else:
+                    _warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         except CellError as exc:
             if getattr(exc, "stage", None) is None:
                 exc.stage = name  # type: ignore[attr-defined]
@@ -393,12 +427,20 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
         progress: a progress bar per stage.
         realtime: execute at wall-clock pace (for the GUI).
 
+    The work is estimated first (:func:`cell.limits.check_run`) and refused above the limits
+    before any stage runs. Warnings of the stages (:class:`~cell.errors.CellWarning`: a part that
+    does not look like a sole, an absurd plan) become lines of ``CellResult.warnings``.
+
     Raises:
+        LimitError: the cycle would exceed a limit of :mod:`cell.limits`.
         CellError: a stage failed; ``exc.stage`` names it, the message starts with it, and the
             error keeps its own type and attributes (e.g. ``ReachError.index``).
     """
+    from .limits import check_run
+
     if not isinstance(settings, RunSettings):
         raise InputError(f"settings must be RunSettings, got {type(settings).__name__}")
+    check_run(settings)
     rng_sole, rng_pose, rng_scan, rng_glue = (np.random.default_rng(s) for s in
                                               np.random.SeedSequence(settings.seed).spawn(4))
     stage = _Stages(progress)
@@ -447,7 +489,7 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
             st["bead"].pop("model", None)
     finally:
         stage.close()
-    warnings = []
+    warnings = list(stage.warnings)
     if jt.slowed:
         warnings.append(f"re-timed: the joints' velocity limits slowed the plan by "
                         f"{jt.slowdown:.3f}x (planned {traj.duration:.3f} s, executed "
@@ -563,15 +605,20 @@ def replay_scene(res: CellResult):
 
 def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = False,
              progress: bool = False, write_timings: bool = True, figures: bool = True,
-             replay: bool = True, also_knots: tuple[int, ...] = ()) -> CellResult:
+             replay: bool = True, also_knots: tuple[int, ...] = (),
+             force: bool = False) -> CellResult:
     """Run one cell cycle and write its run folder.
 
     The folder is built as a hidden sibling (``.NAME.partial-PID``) and renamed into place
-    when every stage and file is done: ``out_dir`` either holds a complete run or does not exist.
+    when every stage and file is done: ``out_dir`` either holds a complete run or does not exist
+    (an error or an interruption, SIGINT or SIGTERM, removes the sibling; siblings of processes
+    killed outright are removed by the next run into ``out_dir``, :mod:`cell.runfolder`).
+    Everything that can be checked before the first stage is: the settings, the display for the
+    GUI, the output folder, the work's size (:func:`cell.limits.check_run`).
 
     Args:
         settings: the run's settings.
-        out_dir: the run folder; must not exist (nothing is ever overwritten).
+        out_dir: the run folder; must not exist unless ``force``.
         gui: show the PyBullet GUI (real-time execution) instead of DIRECT mode.
         progress: show a progress bar per stage.
         write_timings: put stage wall times into ``summary.json`` and the report (the dataset
@@ -579,36 +626,48 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
         figures: write the PNG figures.
         replay: write ``replay.html`` (the 3-D replay, :mod:`cell.replay`).
         also_knots: more knot counts to extract from the same scan (``knots_<n>.csv``).
+        force: replace ``out_dir`` if it is a run folder (:func:`cell.runfolder.is_run_folder`;
+            never any other folder); the old run stays whole until the new one is complete.
 
     Returns:
         CellResult, with ``out_dir`` and ``files`` set.
 
     Raises:
-        OutputExistsError: ``out_dir`` exists.
+        OutputExistsError: ``out_dir`` exists and ``force`` is false.
+        OutputError: ``out_dir`` is not a run folder, or cannot be made there.
+        LimitError: the cycle would exceed a limit of :mod:`cell.limits`.
+        SimulationError: ``gui`` without a display.
         CellError: a stage failed (``exc.stage`` names it); nothing is left under ``out_dir``.
     """
     import shutil
 
-    from .world import World
+    from .io import os_error
+    from .limits import check_run
+    from .runfolder import check_replaceable, clean_stale, partial_path, replace_folder
+    from .world import World, check_display
 
     if not isinstance(settings, RunSettings):
         raise InputError(f"settings must be RunSettings, got {type(settings).__name__}")
     out = Path(out_dir)
-    if out.exists() or out.is_symlink():
-        raise OutputExistsError(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
+    check_replaceable(out, force)
+    check_run(settings)
+    if gui:
+        check_display()
+    tmp = partial_path(out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        clean_stale(out)
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+    except OSError as exc:
+        raise os_error(exc, out) from None
     try:
         with World(gui=gui) as world:
             res = simulate(settings, world, also_knots=also_knots, progress=progress,
                            realtime=gui)
             files = write_run(res, tmp, world=world, figures=figures, replay=replay,
                               write_timings=write_timings)
-        if out.exists() or out.is_symlink():
-            raise OutputExistsError(out)
-        tmp.rename(out)
+        replace_folder(tmp, out, force=force)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import InputError, LimitError, ScanError
 
-__all__ = ["check_number", "check_int", "check_choice", "check_points", "check_array",
+__all__ = ["check_number", "check_int", "check_bool", "check_choice", "check_points", "check_array",
            "check_cloud", "check_rotations", "check_unit_quaternion"]
 
 
@@ -72,6 +72,17 @@ def check_int(value: Any, name: str, *, low: int | None = None, high: int | None
                else f"in [{low}, {high}]")
         raise LimitError(f"{name} must be an integer {rng}, got {v}", name, v)
     return v
+
+
+def check_bool(value: Any, name: str) -> bool:
+    """True or False itself (not 0/1, not a string such as ``"no"``, which would be truthy).
+
+    Raises:
+        InputError: naming the setting.
+    """
+    if not isinstance(value, (bool, np.bool_)):
+        raise InputError(f"{name} must be true or false, got {value!r}")
+    return bool(value)
 
 
 def check_choice(value: Any, name: str, choices: Iterable[str]) -> str:

@@ -97,6 +97,10 @@ class GlueConfig:
     floor_z_mm: float = -100.0
 
     def __post_init__(self):
+        for name, value in vars(self).items():  # True is an int: 1 mm^3/s would pass
+            if isinstance(value, bool):
+                raise LimitError(f"GlueConfig.{name} must be a number, got {value!r}", name=name,
+                                 value=None)
         for name in ("flow_mm3_s", "droplet_volume_mm3", "exit_speed_mm_s", "nominal_speed_mm_s",
                      "max_flight_s"):
             value = getattr(self, name)

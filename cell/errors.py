@@ -22,6 +22,7 @@ __all__ = [
     "OutputExistsError",
     "OutputError",
     "SimulationError",
+    "CellWarning",
 ]
 
 
@@ -108,3 +109,9 @@ class OutputError(CellError, OSError):
 
 class SimulationError(CellError):
     """A simulation cannot run as set up (e.g. too many glue particles for the set maximum)."""
+
+
+class CellWarning(UserWarning):
+    """Something a user must know about a result that is still produced (a plan that takes
+    absurdly long, a part that does not look like a sole). The CLI prints each as one line; a
+    cell run lists them in ``CellResult.warnings`` and its report."""

@@ -286,7 +286,9 @@ def solve_ik(arm: Arm, positions_mm, rotations, *, t_s=None, q0=None, method: st
     n = len(p)
     t = np.arange(n) * 1e-3 if t_s is None else check_array(t_s, "t_s", (n,))
     if n > 1 and not np.all(np.diff(t) > 0):
-        raise InputError(f"t_s must increase; sample {int(np.argmin(np.diff(t))) + 1} does not")
+        first = int(np.flatnonzero(~(np.diff(t) > 0))[0]) + 1  # the first, not the largest drop
+        raise InputError(f"t_s must increase; sample {first} does not ({t[first]:.6g} s after "
+                         f"{t[first - 1]:.6g} s)")
     check_choice(method, "method", ("dls", "pybullet"))
     check_number(tol_mm, "tol_mm", positive=True)
     check_number(tol_deg, "tol_deg", positive=True)

@@ -23,6 +23,7 @@ from .errors import InputError, OutputError, OutputExistsError
 __all__ = [
     "XYZ_COLUMNS",
     "atomic_path",
+    "check_readable",
     "check_writable",
     "os_error",
     "read_csv",
@@ -66,6 +67,33 @@ def check_writable(path: str | os.PathLike, force: bool = False) -> Path:
         raise OutputError(f"cannot write {path}: {parent} is not a folder", path)
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputError(f"cannot write {path}: folder {parent} is not writable", path)
+    return path
+
+
+def check_readable(path: str | os.PathLike, what: str = "file") -> Path:
+    """Return ``path`` as a Path after checking it is a regular file this process can read.
+
+    Args:
+        path: the file.
+        what: what it is, for the message (``"mesh file"``, ``"settings file"``).
+
+    Raises:
+        InputError: empty path, no such file, a folder, a special file (FIFO, device), or no
+            permission to read it; the message says which.
+    """
+    text = os.fspath(path)
+    if not text.strip():
+        raise InputError(f"the {what} path is empty")
+    path = Path(text)
+    if path.is_dir():
+        raise InputError(f"{path} is a folder, not a {what}")
+    if not path.exists():
+        raise InputError(f"{path}: no such file" if not path.is_symlink()
+                         else f"{path}: a broken symbolic link, no such file")
+    if not path.is_file():
+        raise InputError(f"{path} is not a regular file (a FIFO or device?); give a {what}")
+    if not os.access(path, os.R_OK):
+        raise InputError(f"{path}: permission denied; cannot read this {what}")
     return path
 
 
@@ -161,21 +189,23 @@ def write_csv(
 def read_csv(path: str | os.PathLike, required: Sequence[str] = ()) -> dict[str, np.ndarray]:
     """Read a CSV with a header line into ``{column: (rows,) float array}``.
 
+    A UTF-8 byte-order mark before the header (Excel's "CSV UTF-8") is accepted.
+
     Raises:
-        InputError: the file is missing, empty, not numeric, or lacks a required column.
+        InputError: the file is missing, a folder, empty, not numeric, or lacks a required
+            column.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such file")
+    path = check_readable(path, "CSV file")
     try:
-        with path.open() as f:
+        with path.open(encoding="utf-8-sig") as f:
             header = f.readline().strip()
         names = [c.strip() for c in header.split(",")]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "input contained no data": ours below
             data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError as exc:
-        raise InputError(f"{path}: not a numeric CSV with a header line ({exc})") from None
+    except ValueError as exc:  # UnicodeDecodeError too: a binary file
+        raise InputError(f"{path}: not a numeric CSV with a header line "
+                         f"({' '.join(str(exc).split())})") from None
     missing = [c for c in required if c not in names]
     if missing:
         raise InputError(f"{path}: missing column(s) {', '.join(missing)}; header is '{header}'")
@@ -231,20 +261,31 @@ def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
     """Read a point cloud file (PLY, PCD, XYZ; or a CSV with x_mm,y_mm,z_mm) as (N, 3) mm.
 
     Raises:
-        InputError: missing file or a format open3d cannot read.
+        InputError: missing file, a folder, an unknown format, or a file that is not what its
+            suffix says or was cut short (a binary PLY is checked against its header: open3d
+            fills a truncated one up with zeros and reports success).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such file")
-    if path.suffix.lower() == ".csv":
+    path = check_readable(path, "point cloud file")
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
         return read_points_csv(path)
+    known = {".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts"}
+    if suffix not in known:
+        raise InputError(f"{path}: unknown point cloud format '{path.suffix}' (use PLY, PCD, XYZ or CSV)")
+    if suffix == ".ply":
+        try:
+            _check_ply(path)
+        except OutputError as exc:
+            raise InputError(f"{path}: {exc}") from None
     import open3d as o3d
 
-    pcd = o3d.io.read_point_cloud(str(path))
+    from .quiet import to_log
+
+    with to_log(logger, logging.DEBUG):  # open3d and RPly print their own complaints
+        pcd = o3d.io.read_point_cloud(str(path))
     pts = np.asarray(pcd.points, dtype=float)
-    known = {".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts"}
-    if pts.size == 0 and path.suffix.lower() not in known:
-        raise InputError(f"{path}: unknown point cloud format '{path.suffix}' (use PLY, PCD, XYZ or CSV)")
+    if pts.size == 0 and path.stat().st_size > 0 and suffix == ".ply":
+        raise InputError(f"{path}: not a readable PLY point cloud")
     return pts.reshape(-1, 3)
 
 
@@ -257,8 +298,11 @@ def write_point_cloud(path: str | os.PathLike, points: np.ndarray, *, force: boo
     if points.ndim != 2 or points.shape[1] != 3:
         raise InputError(f"Expected points of shape (N, 3), got {points.shape}")
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    verify = _check_ply if Path(path).suffix.lower() == ".ply" else None
-    with atomic_path(path, force, verify=verify) as tmp:
+    verify = ((lambda tmp: _check_ply(tmp, " (is the disk full?)"))
+              if Path(path).suffix.lower() == ".ply" else None)
+    from .quiet import to_log
+
+    with atomic_path(path, force, verify=verify) as tmp, to_log(logger, logging.DEBUG):
         if not o3d.io.write_point_cloud(str(tmp), pcd, write_ascii=False):
             raise InputError(f"{path}: open3d could not write this format")
     return Path(path)
@@ -269,13 +313,17 @@ _PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort"
               "float32": 4, "double": 8, "float64": 8}
 
 
-def _check_ply(tmp: Path) -> None:
-    """A binary PLY of fixed-size vertex properties has exactly the size its header says."""
+def _check_ply(tmp: Path, hint: str = "") -> None:
+    """A binary PLY of fixed-size vertex properties has exactly the size its header says.
+
+    Raises:
+        OutputError: no complete header, or not that size; ``hint`` ends the message.
+    """
     with tmp.open("rb") as f:
         head = f.read(4096)
     end = head.find(b"end_header\n")
     if not head.startswith(b"ply") or end < 0:
-        raise OutputError("the written PLY has no complete header (is the disk full?)", tmp)
+        raise OutputError(f"not a PLY file: no complete PLY header{hint}", tmp)
     lines = head[:end].decode("ascii", "replace").splitlines()
     if not any(line.startswith("format binary") for line in lines):
         return
@@ -294,5 +342,5 @@ def _check_ply(tmp: Path) -> None:
     want = end + len(b"end_header\n") + count * size
     have = tmp.stat().st_size
     if have != want:
-        raise OutputError(f"the point cloud was not completely written ({have} of {want} bytes; "
-                          "is the disk full?)", tmp)
+        raise OutputError(f"the point cloud is truncated: {have} of the {want} bytes its header "
+                          f"promises{hint}", tmp)

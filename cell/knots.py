@@ -223,13 +223,25 @@ def knots_from_cloud(points, n: int | None = 85, *, margin_mm: float = 0.0,
 
     Raises:
         InputError: bad points or counts (also: fewer points in the cloud than knots asked for).
-        ScanError: empty cloud, no sole, two soles.
+        ScanError: empty cloud, no sole, two soles, a sole cut off at the cloud's edge.
         RimError: the rim cannot be closed (``gap_at`` locates the gap).
+
+    Warns:
+        CellWarning: the rim's footprint is not a sole's (:mod:`cell.plausible`).
     """
+    import warnings
+
+    from .errors import CellWarning
+    from .plausible import check_whole_sole, footprint_problem
+
     pts = check_cloud(points)
     if tolerance_mm is None and len(pts) < check_int(n, "the number of knots", low=4):
         raise InputError(f"the cloud has {len(pts)} points, fewer than the {n} knots asked for")
     rim = extract_rim(pts, settings)
+    check_whole_sole(rim.points, pts, rim.belt_plane is not None)
+    problem = footprint_problem(rim.points, "the scanned rim")
+    if problem:
+        warnings.warn(problem, CellWarning, stacklevel=2)
     loop = inset_rim(rim, pts, margin_mm, settings)
     return resample_knots(loop, n, tolerance_mm=tolerance_mm, beta=beta)
 

@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from .checks import check_choice, check_int, check_number
-from .errors import KnotError, LimitError
+from .errors import CellWarning, KnotError, LimitError
 from .io import write_csv
+from .limits import MAX_COORD_MM, MAX_DURATION_S, check_plan_size, check_samples, rest_to_rest_s
 from .spline import CatmullRom, eval_timed
 from .timing import Limits, PhasePlane, UniformScale, phase_plane, uniform_scale_factor
 
@@ -92,8 +93,13 @@ class Trajectory:
         return eval_timed(self.spline.params, self.spline.coeffs, u, ud, udd)
 
     def times(self, rate_hz: float) -> np.ndarray:
-        """Sample times at ``rate_hz``: 0, 1/rate, ..., and exactly ``duration`` last."""
+        """Sample times at ``rate_hz``: 0, 1/rate, ..., and exactly ``duration`` last.
+
+        Raises:
+            LimitError: more than :data:`cell.limits.MAX_SAMPLES` samples (``name="rate_hz"``).
+        """
         rate_hz = check_number(rate_hz, "rate_hz", positive=True)
+        check_samples(self.duration, rate_hz)
         n = int(np.floor(self.duration * rate_hz * (1 + 1e-12)))
         t = np.arange(n + 1, dtype=float)
         t /= rate_hz
@@ -165,7 +171,8 @@ def check_knots(knots, *, closed: bool = False, drop_duplicates: bool = False) -
         drop_duplicates: drop knots equal to their predecessor (with a warning) instead of failing.
 
     Raises:
-        KnotError: wrong shape, too few knots, non-finite values, or consecutive duplicates.
+        KnotError: wrong shape, too few knots, non-finite values or beyond
+            :data:`cell.limits.MAX_COORD_MM`, or consecutive duplicates.
     """
     try:
         k = np.asarray(knots, dtype=float)
@@ -176,6 +183,12 @@ def check_knots(knots, *, closed: bool = False, drop_duplicates: bool = False) -
     bad = np.flatnonzero(~np.all(np.isfinite(k), axis=1))
     if len(bad):
         raise KnotError(f"knot {bad[0]} is not finite: {k[bad[0]].tolist()}", int(bad[0]))
+    far = np.flatnonzero(np.abs(k).max(axis=1, initial=0.0) > MAX_COORD_MM)
+    if len(far):
+        i = int(far[0])
+        raise KnotError(f"knot {i} has a coordinate of {k[i, np.argmax(np.abs(k[i]))]:.3g} mm, "
+                        f"beyond +-{MAX_COORD_MM:g} mm (1 km): knots are in mm, in the robot's "
+                        "cell", i)
     scale = max(float(np.ptp(k, axis=0).max()) if len(k) else 0.0, 1e-300)
     nxt = np.roll(k, -1, axis=0) if closed else k[1:]
     dup = np.linalg.norm(nxt - k[: len(nxt)], axis=1) <= 1e-12 * scale
@@ -190,8 +203,8 @@ def check_knots(knots, *, closed: bool = False, drop_duplicates: bool = False) -
         keep[(idx + 1) % len(k)] = False
         if not keep.any():
             keep[0] = True
-        warnings.warn(f"dropped {int((~keep).sum())} duplicate knot(s) at {((idx + 1) % len(k)).tolist()}",
-                      UserWarning, stacklevel=3)
+        warnings.warn(f"dropped {int((~keep).sum())} duplicate knot(s) at "
+                      f"{((idx + 1) % len(k)).tolist()}", CellWarning, stacklevel=3)
         k = k[keep]
     need = 3 if closed else 2
     if len(k) < need:
@@ -227,7 +240,8 @@ def plan(knots, *, beta: float = 1.0, v_max: float, a_max: float, timing: str = 
         The :class:`Trajectory`.
 
     Raises:
-        KnotError: bad knots (shape, count, non-finite, duplicates), naming the knot.
+        KnotError: bad knots (shape, count, non-finite, duplicates), naming the knot, or more
+            than the memory limit allows (:func:`cell.limits.check_plan_size`).
         LimitError: a limit, beta, speed or grid that is not a finite number in range, or a law
             that cannot serve the request.
         InputError: unknown timing law or closed mode (LimitError is an InputError too).
@@ -240,11 +254,21 @@ def plan(knots, *, beta: float = 1.0, v_max: float, a_max: float, timing: str = 
                     check_number(a_max, "a_max", positive=True), bool(per_axis))
     grid = check_int(grid, "grid", low=1)
     k = check_knots(knots, closed=mode != "open", drop_duplicates=drop_duplicates)
+    check_plan_size(len(k), timing)
     if mode == "periodic" and timing == "uniform-scale":
         raise LimitError("timing 'uniform-scale' cannot start and stop at rest on a periodic loop "
                          "(closed='periodic'); use timing='time-optimal' or 'constant-speed', or "
                          "closed='paper' for the paper's rest-to-rest loop", "timing")
     path_knots = np.vstack([k, k[:1]]) if mode == "paper" else k
+    cruise = limits.v_max if timing != "constant-speed" or speed is None else speed
+    # every mode starts and ends at rest, and the path is at least as long as the knot polygon:
+    # a lower bound on the duration, checked before any work
+    polygon = float(np.linalg.norm(np.diff(np.vstack([k, k[:1]]) if mode != "open" else k,
+                                           axis=0), axis=1).sum())
+    boost = np.sqrt(3.0) if per_axis else 1.0  # per-axis limits allow sqrt(3) x the norms
+    least = rest_to_rest_s(polygon, boost * cruise, boost * limits.a_max)
+    if least > MAX_DURATION_S:
+        _too_long(least, polygon, limits, cruise, "at least ")
     spline = CatmullRom.through(path_knots, beta, periodic=mode == "periodic")
     law: UniformScale | PhasePlane
     if timing == "uniform-scale":
@@ -269,7 +293,56 @@ def plan(knots, *, beta: float = 1.0, v_max: float, a_max: float, timing: str = 
                 law = UniformScale(factor, spline.length_param)
     traj = Trajectory(k, spline, law, timing, limits, mode)
     logger.info("planned %d knots (%s, beta=%g, %s): %.4f s", len(k), mode, beta, timing, traj.duration)
+    length = traj.arc_length()
+    if not traj.duration <= MAX_DURATION_S:
+        _too_long(traj.duration, length, limits, cruise, "")
+    ideal = rest_to_rest_s(length, boost * cruise, boost * limits.a_max)
+    if traj.duration > ABSURD_FACTOR * ideal:
+        warnings.warn(_why_slow(traj, length, ideal), CellWarning, stacklevel=2)
     return traj
+
+
+ABSURD_FACTOR = 20.0
+"""``plan`` warns when a trajectory takes over this many times the rest-to-rest time of a straight
+line of the path's length at the same limits (a sole's rim: 1.2-6x, see tests/test_planner.py)."""
+
+
+def _too_long(duration: float, length: float, limits: Limits, cruise: float, bound: str):
+    name = "v_max" if length / cruise >= 0.5 * duration else "a_max"
+    raise LimitError(f"the plan would take {bound}{duration:.3g} s for a {length:.4g} mm path: "
+                     f"limits {cruise:g} mm/s and {limits.a_max:g} mm/s^2 are too small for it "
+                     f"(at most {MAX_DURATION_S:g} s, cell.limits.MAX_DURATION_S)", name,
+                     cruise if name == "v_max" else limits.a_max)
+
+
+def _why_slow(traj: Trajectory, length: float, ideal: float) -> str:
+    """One line: how long the plan takes against a straight line's time, and why."""
+    sp, lim = traj.spline, traj.limits
+    gaps = np.linalg.norm(np.diff(sp(sp.params), axis=0), axis=1)
+    if isinstance(traj.law, UniformScale):  # the segment that sets the one time scale
+        vel = sp.max_speed_per_segment() / lim.v_max
+        acc = np.sqrt(sp.max_acceleration_per_segment() / lim.a_max)
+        i = int(np.argmax(np.maximum(vel, acc)))
+        why = (f"uniform-scale runs the whole path at the pace of its hardest point, the "
+               f"{'acceleration' if acc[i] >= vel[i] else 'speed'} peak between knots")
+    else:  # the segment where the time goes
+        dwell = np.diff(traj.knot_times)
+        i = int(np.argmax(dwell))
+        why = (f"{dwell[i]:.4g} s of it go between knots")
+    n = len(traj.knots)
+    chords = np.diff(np.vstack([traj.knots, traj.knots[:1]]) if traj.closed != "open"
+                     else traj.knots, axis=0)
+    chords /= np.linalg.norm(chords, axis=1, keepdims=True)
+    turn = np.degrees(np.arccos(np.clip(np.sum(chords * np.roll(chords, 1, axis=0), axis=1),
+                                        -1.0, 1.0)))  # at each knot
+    if traj.closed == "open":
+        turn[0] = 0.0
+    j = int(np.argmax(turn))
+    back = f"; the knots turn back by {turn[j]:.0f} deg at knot {j}" if turn[j] > 150 else ""
+    return (f"the plan takes {traj.duration:.4g} s for a {length:.4g} mm path (mean "
+            f"{length / traj.duration:.3g} mm/s), {traj.duration / ideal:.0f}x the "
+            f"{ideal:.3g} s of a straight line at these limits: {why} {i % n} and {(i + 1) % n} "
+            f"({gaps[i]:.2g} mm apart; median spacing {np.median(gaps):.2g} mm){back}")
 
 
 def plot_trajectory(traj: Trajectory, path: str | os.PathLike, *, rate_hz: float = 1000.0,

@@ -192,8 +192,9 @@ def remove_belt(points: np.ndarray, s: RimSettings | None = None
     """Split off the belt: ``(sole points (K, 3), belt plane (4,) or None)``.
 
     The largest plane (RANSAC) among the lowest points is the belt if it is within 10 deg of
-    horizontal, holds 5 % of the points and has (almost) none below it; otherwise the cloud is
-    taken to hold no belt (e.g. a cloud already cropped to the sole): every point is returned.
+    horizontal, holds 5 % of the points, has (almost) none below it and reaches along x (the
+    belt's travel) as far as the points above it; otherwise the cloud is taken to hold no belt
+    (e.g. a cloud already cropped to the sole): every point is returned.
     """
     import open3d as o3d
 
@@ -214,8 +215,14 @@ def remove_belt(points: np.ndarray, s: RimSettings | None = None
             model = np.asarray(model, dtype=float)
             model /= np.linalg.norm(model[:3]) * (1.0 if model[2] >= 0 else -1.0)
             below = np.mean(sub @ model[:3] + model[3] < -3 * s.belt_tol_mm)
+            # the scan runs over belt before and after the sole: a plane whose points do not
+            # reach as far along x as the points above it (a flat part of a sole's top, in a
+            # cloud without a belt) is not the belt
+            on, above = low[np.asarray(inliers)], sub[sub @ model[:3] + model[3] > s.clearance_mm]
+            ends = len(above) == 0 or (on[:, 0].min() <= above[:, 0].min() + 1.0
+                                       and on[:, 0].max() >= above[:, 0].max() - 1.0)
             if model[2] > np.cos(np.radians(10.0)) and below < 0.01 \
-                    and len(inliers) >= 0.05 * len(sub):
+                    and len(inliers) >= 0.05 * len(sub) and ends:
                 plane = model
     if plane is None:
         logger.info("no belt plane in the cloud; all %d points taken as the sole", len(points))

@@ -52,6 +52,7 @@ import numpy as np
 from .checks import check_number
 from .conveyor import Conveyor, ConveyorConfig, SolePose
 from .errors import InputError, LimitError, ScanError
+from .limits import check_scan
 from .sole import Sole
 
 if TYPE_CHECKING:  # pybullet loads with the first World, not with this module
@@ -121,7 +122,7 @@ class ScannerConfig:
                              "at most 100000", "spacing_mm", self.spacing_mm)
         if self.caster not in CASTERS:
             raise InputError(f"caster must be one of {', '.join(CASTERS)}, got {self.caster!r}")
-        if not isinstance(self.threads, int) or self.threads < 0:
+        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 0:
             raise InputError(f"threads must be an integer >= 0, got {self.threads!r}")
         for name in ("belt_jitter", "encoder_compensation"):
             if not isinstance(getattr(self, name), bool):
@@ -391,6 +392,7 @@ def scan(sole: Sole, *, scanner: ScannerConfig = ScannerConfig(),
     Raises:
         MeshError: the sole does not fit on the belt.
         ScanError: the sole is outside the scanner's field or nothing was measured on it.
+        LimitError: the scan would cast more than :data:`cell.limits.MAX_SCAN_RAYS` rays.
     """
     if not isinstance(rng, np.random.Generator):
         raise InputError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
@@ -434,6 +436,7 @@ def scan_body(conveyor: Conveyor, body: int, *, scanner: ScannerConfig = Scanner
 
     # Profile times and belt travel: from footprint + margin entering to leaving the laser plane.
     e0, e1 = -(hi[0] + cfg.margin_mm), -(lo[0] - cfg.margin_mm)
+    check_scan(cfg, belt_cfg, e1 - e0)  # the rays it will cast, before any is
     v = belt_cfg.speed_mm_s
     n = int(math.ceil((e1 - e0) * cfg.rate_hz / v)) + 1
     jitter_rng = rng if cfg.belt_jitter else None

@@ -22,13 +22,14 @@ from __future__ import annotations
 import logging
 import math
 import os
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .checks import check_choice, check_number, check_points
-from .errors import InputError, MeshError
+from .errors import CellWarning, InputError, MeshError
 from .geometry import (
     arc_length,
     loop_length,
@@ -36,10 +37,12 @@ from .geometry import (
     order_loop,
     resample_loop,
     segment_lengths,
+    signed_area,
     subdivide_loop,
 )
 
-__all__ = ["SoleSpec", "Sole", "make_sole", "load_sole", "plot_sole", "sole_length_mm"]
+__all__ = ["SoleSpec", "Sole", "make_sole", "load_sole", "check_mesh_file", "mesh_extent_mm",
+           "plot_sole", "sole_length_mm", "MESH_FORMATS"]
 
 logger = logging.getLogger(__name__)
 
@@ -103,12 +106,18 @@ class SoleSpec:
         check_choice(self.side, "SoleSpec.side", SIDES)
         for name, (low, high) in _SPEC_RANGES.items():
             check_number(getattr(self, name), f"SoleSpec.{name}", low=low, high=high)
+        what = "(x_frac 0..1, y_frac -0.5..0.5, |height| <= 5 mm, radius 1..50 mm)"
+        if not isinstance(self.bumps, (list, tuple)):
+            raise InputError(f"SoleSpec.bumps must be a list of {what}, got {self.bumps!r}")
+        for i, b in enumerate(self.bumps):
+            if not isinstance(b, (list, tuple)) or len(b) != 4:
+                raise InputError(f"SoleSpec.bumps[{i}] = {b!r} is not 4 numbers {what}")
+            for c in b:
+                check_number(c, f"SoleSpec.bumps[{i}]")
         bumps = tuple(tuple(float(c) for c in b) for b in self.bumps)
         for i, b in enumerate(bumps):
-            if len(b) != 4 or not (0 <= b[0] <= 1 and -0.5 <= b[1] <= 0.5 and abs(b[2]) <= 5
-                                   and 1 <= b[3] <= 50):
-                raise InputError(f"SoleSpec.bumps[{i}] = {b} is not (x_frac 0..1, y_frac -0.5..0.5,"
-                                 " |height| <= 5 mm, radius 1..50 mm)")
+            if not (0 <= b[0] <= 1 and -0.5 <= b[1] <= 0.5 and abs(b[2]) <= 5 and 1 <= b[3] <= 50):
+                raise InputError(f"SoleSpec.bumps[{i}] = {b} is not {what}")
         object.__setattr__(self, "bumps", bumps)
 
     @property
@@ -170,6 +179,9 @@ class Sole:
         origin_mm: (3,) the sole frame's origin in the source mesh's own coordinates
             (mesh coordinates = sole coordinates + origin_mm; zeros for generated soles).
         source: the file a user mesh was read from, else None.
+        rim_source: where the rim comes from: ``"generated"`` (the parametric sole's own edge),
+            ``"given"`` (the user's rim), ``"mesh"`` (a user mesh's top edge, found from its
+            faces), or None (no rim).
     """
 
     vertices: np.ndarray
@@ -184,6 +196,7 @@ class Sole:
     spec: SoleSpec | None = None
     origin_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
     source: str | None = None
+    rim_source: str | None = None
 
     def __repr__(self) -> str:
         e = self.extent_mm
@@ -207,7 +220,9 @@ class Sole:
 
         CSV columns: ``x_mm,y_mm,z_mm`` then the frames ``nx,ny,nz`` (top-surface normal) and
         ``ix,iy,iz`` (inward direction). Nothing is written if any output exists and ``force`` is
-        false. The rim files are skipped for a sole without ground truth.
+        false; with ``force`` a mesh of the other format (``sole.ply`` beside a new
+        ``sole.stl``) is removed, so the folder holds one sole. The rim files are skipped for a
+        sole without a rim.
 
         Returns:
             ``{"mesh": path, "rim": path, "glue_path": path, "json": path}`` (present ones).
@@ -226,6 +241,9 @@ class Sole:
             check_writable(p, force)
         with atomic_path(paths["mesh"], force) as tmp:
             trimesh.Trimesh(self.vertices, self.faces, process=False).export(tmp, file_type=fmt)
+        stale = out / f"sole.{'ply' if fmt == 'stl' else 'stl'}"  # the other format's old mesh
+        if force and stale.is_file() and not stale.is_symlink():
+            stale.unlink()
         if self.has_ground_truth:
             for key, pts, nrm, inw in (("rim", self.rim, self.rim_normal, self.rim_inward),
                                        ("glue_path", self.glue_path, self.glue_normal,
@@ -412,7 +430,8 @@ def make_sole(spec: SoleSpec = SoleSpec(), *, margin_mm: float = 0.0) -> Sole:
     inward_h = _inward_2d(rim)
     rim_inward = _tangent_frame(inward_h, rim_normal)
     if margin_mm > 0:
-        glue, glue_normal = _offset_on_surface(rim, inward_h, margin_mm, heights, vertices, faces)
+        glue, _ = _offset_on_surface(rim, inward_h, margin_mm, heights.top, vertices, faces)
+        glue_normal = heights.normal(glue[:, :2])
         glue_inward = _tangent_frame(inward_h, glue_normal)
     else:
         glue, glue_normal, glue_inward = rim.copy(), rim_normal.copy(), rim_inward.copy()
@@ -427,31 +446,39 @@ def make_sole(spec: SoleSpec = SoleSpec(), *, margin_mm: float = 0.0) -> Sole:
             np.roll(a[::-1] * flip, 1, axis=0)
             for a in (rim, rim_normal, rim_inward, glue, glue_normal, glue_inward))
     sole = Sole(vertices, faces, rim, rim_inward, rim_normal, glue, glue_inward, glue_normal,
-                float(margin_mm), spec)
+                float(margin_mm), spec, rim_source="generated")
     _check_watertight(vertices, faces, f"generated sole {spec}")
     logger.debug("made sole %s: %d vertices, %d faces, rim %.1f mm", spec, len(vertices),
                  len(faces), loop_length(rim))
     return sole
 
 
-def _offset_on_surface(rim, inward_h, margin, heights, vertices, faces):
+def _offset_on_surface(rim, inward_h, margin, top_z, vertices, faces):
     """Glue path: each rim point moved inward along the top surface by ``margin`` (arc length).
 
-    The horizontal offset that gives that surface length comes from the height function; the
-    height of the moved point is read from the mesh itself (a vertical ray), so it lies on it.
+    The horizontal offset that gives that surface length comes from ``top_z(x, y)`` (the height
+    function of a generated sole, or the mesh's own heights); the height of the moved point is
+    read from the mesh itself (a vertical ray), so it lies on it. Returns ((M, 3) glue path,
+    (M, 3) the mesh's face normals there).
     """
     steps = np.linspace(0.0, 2.0 * margin, 161)
     xy = rim[:, None, :2] + steps[None, :, None] * inward_h[:, None, :2]
-    z = heights.top(xy[..., 0], xy[..., 1])
+    z = top_z(xy[..., 0], xy[..., 1])
+    # a vertical ray right on the rim (an edge of the mesh) can miss it or pass down the wall:
+    # the rim's own height at step 0, and the last height met where a ray missed
+    z[:, 0] = rim[:, 2]
+    if np.isnan(z).any():
+        last = np.maximum.accumulate(np.where(np.isnan(z), 0, np.arange(z.shape[1])), axis=1)
+        z = np.take_along_axis(z, last, axis=1)
     seg = np.sqrt(np.diff(steps)[None, :] ** 2 + np.diff(z, axis=1) ** 2)
     s = np.concatenate([np.zeros((len(rim), 1)), np.cumsum(seg, axis=1)], axis=1)
     h = np.array([np.interp(margin, si, steps) for si in s])
     gxy = rim[:, :2] + h[:, None] * inward_h[:, :2]
-    gz, _, ok = _drop_onto(vertices, faces, gxy)
+    gz, normal, ok = _drop_onto(vertices, faces, gxy)
     if not ok.all():
         raise MeshError(f"glue path point {int(np.flatnonzero(~ok)[0])} falls off the sole; "
                         f"margin {margin} mm is too large")
-    return np.column_stack([gxy, gz]), heights.normal(gxy)
+    return np.column_stack([gxy, gz]), normal
 
 
 def _drop_onto(vertices, faces, xy):
@@ -480,35 +507,144 @@ def _check_watertight(vertices, faces, what, path=None):
 
 
 # -- user meshes ---------------------------------------------------------------------------------
-def load_sole(path: str | os.PathLike, *, rim=None) -> Sole:
-    """Read a user's sole mesh (STL, OBJ or PLY, in mm), optionally with its ground-truth rim.
+MESH_FORMATS = (".stl", ".obj", ".ply")
+"""The mesh files :func:`load_sole` reads."""
+
+
+def check_mesh_file(path: str | os.PathLike) -> Path:
+    """Check, without reading the whole file, that ``path`` can be a mesh :func:`load_sole`
+    reads: a readable regular file with a known suffix, not empty, and for a binary STL or PLY
+    not shorter than its header says (so a cut-off file is called truncated, not empty). Light:
+    no trimesh, a few hundred bytes read; a settings check uses it.
+
+    Raises:
+        MeshError: missing, a folder, unsupported format, empty, not that format, truncated.
+    """
+    from .io import check_readable
+
+    try:
+        path = check_readable(path, "mesh file")
+    except InputError as exc:
+        raise MeshError(str(exc), os.fspath(path)) from None
+    where = str(path)
+    suffix = path.suffix.lower()
+    if suffix not in MESH_FORMATS:
+        raise MeshError(f"{path}: unsupported mesh format '{path.suffix}' (use STL, OBJ or PLY)",
+                        where)
+    size = path.stat().st_size
+    if size == 0:
+        raise MeshError(f"{path}: the file is empty (0 bytes)", where)
+    with path.open("rb") as f:
+        head = f.read(512)
+    if suffix == ".stl" and not (head.lstrip().startswith(b"solid") and b"facet" in head):
+        if size < 84:
+            raise MeshError(f"{path}: truncated: {size} bytes, shorter than a binary STL's "
+                            "84-byte header", where)
+        n = int(np.frombuffer(head[80:84], "<u4")[0])
+        if n == 0:
+            raise MeshError(f"{path}: the STL holds no triangles", where)
+        if size < 84 + 50 * n:
+            raise MeshError(f"{path}: truncated: {size} of the {84 + 50 * n} bytes its header "
+                            f"promises for {n} triangles", where)
+    elif suffix == ".ply":
+        if not head.startswith(b"ply"):
+            raise MeshError(f"{path}: not a PLY file (it does not start with 'ply')", where)
+        _check_ply_mesh_size(path, size)
+    return path
+
+
+def _check_ply_mesh_size(path: Path, size: int) -> None:
+    """A binary PLY mesh is at least as long as its vertices and triangular faces need."""
+    with path.open("rb") as f:
+        head = f.read(65536)
+    end = head.find(b"end_header")
+    if end < 0:
+        raise MeshError(f"{path}: truncated: no complete PLY header", str(path))
+    lines = head[:end].decode("ascii", "replace").splitlines()
+    if not any(line.startswith("format binary") for line in lines):
+        return
+    sizes = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2,
+             "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4,
+             "float32": 4, "double": 8, "float64": 8}
+    need, count, element = end + len(b"end_header\n"), 0, ""
+    for line in lines:
+        words = line.split()
+        if words[:1] == ["element"] and len(words) == 3:
+            element, count = words[1], int(words[2])
+        elif words[:1] == ["property"] and len(words) >= 3:
+            if words[1] == "list" and len(words) >= 5:  # a triangle at least: count + 3 indices
+                need += count * (sizes.get(words[2], 1) + 3 * sizes.get(words[3], 4))
+            else:
+                need += count * sizes.get(words[1], 0)
+    if size < need:
+        raise MeshError(f"{path}: truncated: {size} of the at least {need} bytes its header "
+                        f"promises ({element or 'no'} elements)", str(path))
+
+
+def mesh_extent_mm(path: str | os.PathLike) -> np.ndarray:
+    """(3,) bounding-box size of a mesh file in its own units (mm for a sole), read by trimesh.
+
+    Raises:
+        MeshError: as :func:`check_mesh_file`, or trimesh cannot read it.
+    """
+    import trimesh
+
+    path = check_mesh_file(path)
+    try:
+        from .quiet import to_log
+
+        with to_log(logger, logging.DEBUG):
+            mesh = trimesh.load(path, force="mesh")
+        bounds = np.asarray(mesh.bounds, dtype=float)
+    except Exception as exc:  # trimesh raises many types for bad files
+        raise MeshError(f"{path}: cannot read the mesh ({' '.join(str(exc).split())})",
+                        str(path)) from None
+    if bounds.shape != (2, 3) or not np.isfinite(bounds).all():
+        raise MeshError(f"{path}: the mesh is empty (no triangles)", str(path))
+    return bounds[1] - bounds[0]
+
+
+def load_sole(path: str | os.PathLike, *, rim=None, margin_mm: float = 0.0) -> Sole:
+    """Read a user's sole mesh (STL, OBJ or PLY, in mm) with its rim and glue path.
 
     The mesh is translated into the sole frame (footprint bbox centre at the origin, lowest point
     on z = 0); ``Sole.origin_mm`` keeps the translation. The mesh must lie bottom down with its
     length roughly along x; it is not rotated.
 
+    The rim is the one given, else the mesh's own top rim: the outer edge of its upward-facing
+    faces (normals within 60 deg of +z), where the top surface meets the side wall. Either way
+    the glue path is the rim moved ``margin_mm`` inward along the top surface (heights read from
+    the mesh), so a cycle's bead is judged against the part's geometry, not against the scan
+    (``Sole.rim_source`` says which rim it is).
+
     Args:
         path: mesh file in millimetres.
         rim: optional rim in the mesh's own coordinates: an (M, 3) array or a CSV path with
-            ``x_mm,y_mm,z_mm`` columns; it is ordered (counter-clockwise, from the heel),
-            densified to <= 1 mm and becomes the glue path too (margin 0).
+            ``x_mm,y_mm,z_mm`` columns; it is ordered (counter-clockwise, from the heel) and
+            densified to <= 1 mm.
+        margin_mm: the glue path's distance inward from the rim along the top surface, 0..20 mm.
 
     Raises:
-        MeshError: missing/unreadable file, empty, not watertight, wrong units (bounding box
-            under 1 mm or over 2 m), or a rim off the mesh.
+        MeshError: missing/unreadable/truncated file, empty, not watertight, wrong units
+            (bounding box under 1 mm or over 2 m), not lying bottom down, more than one top rim
+            or none, or a given rim off the mesh.
+
+    Warns:
+        CellWarning: the footprint is not a sole's (size, aspect, length along y).
     """
     import trimesh
 
-    path = Path(path)
-    if not path.is_file():
-        raise MeshError(f"{path}: no such mesh file", str(path))
-    if path.suffix.lower() not in (".stl", ".obj", ".ply"):
-        raise MeshError(f"{path}: unsupported mesh format '{path.suffix}' (use STL, OBJ or PLY)",
-                        str(path))
+    from .plausible import footprint_problem
+    from .quiet import to_log
+
+    margin_mm = check_number(margin_mm, "margin_mm", low=0, high=20)
+    path = check_mesh_file(path)
     try:
-        mesh = trimesh.load(path, force="mesh")
+        with to_log(logger, logging.DEBUG):
+            mesh = trimesh.load(path, force="mesh")
     except Exception as exc:  # trimesh raises many types for bad files
-        raise MeshError(f"{path}: cannot read the mesh ({exc})", str(path)) from None
+        raise MeshError(f"{path}: cannot read the mesh ({' '.join(str(exc).split())})",
+                        str(path)) from None
     v = np.asarray(getattr(mesh, "vertices", np.empty((0, 3))), dtype=float)
     f = np.asarray(getattr(mesh, "faces", np.empty((0, 3))), dtype=np.int64)
     if len(v) == 0 or len(f) == 0:
@@ -528,31 +664,95 @@ def load_sole(path: str | os.PathLike, *, rim=None) -> Sole:
         f = f[:, ::-1].copy()
     origin = np.r_[0.5 * (v[:, :2].min(0) + v[:, :2].max(0)), v[:, 2].min()]
     v = v - origin
+    top = _top_rim(v, f, path)
+    problem = footprint_problem(top, str(path))
+    if problem:
+        warnings.warn(problem, CellWarning, stacklevel=2)
     if rim is None:
-        return Sole(v, f, origin_mm=origin, source=str(path))
+        source = "mesh"
+        loop = order_loop(top)
+    else:
+        source = "given"
+        if isinstance(rim, (str, os.PathLike)):
+            from .io import read_points_csv
 
-    if isinstance(rim, (str, os.PathLike)):
-        from .io import read_points_csv
-
-        rim = read_points_csv(rim)
-    try:
-        rim = check_points(rim, "rim", min_rows=8)
-    except InputError as exc:
-        raise MeshError(f"{path}: {exc}", str(path)) from None
-    loop = order_loop(rim - origin)
+            rim = read_points_csv(rim)
+        try:
+            rim = check_points(rim, "rim", min_rows=8)
+        except InputError as exc:
+            raise MeshError(f"{path}: {exc}", str(path)) from None
+        loop = order_loop(rim - origin)
     step = segment_lengths(loop)
-    loop = subdivide_loop(loop, 1.0)  # keep the given points, spacing <= 1 mm
+    loop = subdivide_loop(loop, 1.0)  # keep the rim's points, spacing <= 1 mm
     inward_h = _inward_2d(loop, window=max(2, int(round(2.0 / np.median(step).clip(0.05)))))
     z, normal, ok = _drop_onto(v, f, loop[:, :2] + 0.3 * inward_h[:, :2])
-    if not ok.all() or np.abs(z - loop[:, 2]).max() > 2.0:
+    if rim is not None and (not ok.all() or np.abs(z - loop[:, 2]).max() > 2.0):
         bad = int(np.flatnonzero(~ok | (np.abs(z - loop[:, 2]) > 2.0))[0])
         raise MeshError(f"{path}: rim point {bad} at {loop[bad].round(2).tolist()} mm (sole frame) "
                         "is not on the mesh's top edge; give the rim in the mesh's coordinates",
                         str(path))
-    normal *= np.sign(normal[:, 2:3] + 1e-12)
+    normal = np.where(ok[:, None], normal * np.sign(normal[:, 2:3] + 1e-12), [0.0, 0.0, 1.0])
     inward = _tangent_frame(inward_h, normal)
-    return Sole(v, f, loop, inward, normal, loop.copy(), inward.copy(), normal.copy(), 0.0, None,
-                origin, str(path))
+    glue, glue_normal, glue_inward = loop.copy(), normal.copy(), inward.copy()
+    if margin_mm > 0:
+        def top_z(x, y):
+            z, _, hit = _drop_onto(v, f, np.column_stack([x.ravel(), y.ravel()]))
+            return np.where(hit, z, np.nan).reshape(x.shape)
+
+        glue, glue_normal = _offset_on_surface(loop, inward_h, margin_mm, top_z, v, f)
+        glue_normal *= np.sign(glue_normal[:, 2:3] + 1e-12)
+        glue_inward = _tangent_frame(inward_h, glue_normal)
+    return Sole(v, f, loop, inward, normal, glue, glue_inward, glue_normal, float(margin_mm), None,
+                origin, str(path), source)
+
+
+def _top_rim(v: np.ndarray, f: np.ndarray, path) -> np.ndarray:
+    """The outer edge of a mesh's upward-facing faces (sole frame, mm, closed, not repeated),
+    after checking that the mesh lies bottom down and has one top rim.
+
+    Measured on the parametric soles: 83-89 % of the underside's area lies within 2 mm of the
+    lowest point; upside down, 18-24 %; a sphere 8 %.
+
+    Raises:
+        MeshError: not bottom down, no upward-facing surface, or several separate top rims.
+    """
+    import trimesh
+
+    mesh = trimesh.Trimesh(v, f, process=False)
+    nz, area, centre_z = mesh.face_normals[:, 2], mesh.area_faces, mesh.triangles_center[:, 2]
+    down = nz < -0.5
+    flat = float(area[down & (centre_z < 2.0)].sum() / max(float(area[down].sum()), 1e-300))
+    if flat < 0.5:
+        raise MeshError(f"{path}: only {flat:.0%} of its underside lies within 2 mm of its lowest "
+                        "point; a sole lies bottom down on the belt (upside down, or not a sole?)",
+                        str(path))
+    up = nz > 0.5
+    loops = trimesh.Trimesh(v, f[up], process=False).outline().discrete if up.any() else []
+    loops = [lp[:-1] if np.allclose(lp[0], lp[-1]) else lp for lp in loops]
+    loops = [lp for lp in loops if len(lp) >= 3]
+    if not loops:
+        raise MeshError(f"{path}: no upward-facing top surface, so no rim to glue along",
+                        str(path))
+    areas = np.array([abs(signed_area(lp[:, :2])) for lp in loops])
+    outer = loops[int(np.argmax(areas))]
+    others = [i for i, lp in enumerate(loops) if areas[i] > 0.1 * areas.max()
+              and not _inside(lp[:, :2].mean(axis=0), outer[:, :2])]
+    if others:
+        sizes = ", ".join(f"{a:.0f}" for a in sorted(areas[[int(np.argmax(areas)), *others]],
+                                                    reverse=True))
+        raise MeshError(f"{path}: {1 + len(others)} separate top surfaces ({sizes} mm^2 seen from "
+                        "above): one sole per mesh", str(path))
+    return outer
+
+
+def _inside(point: np.ndarray, loop_xy: np.ndarray) -> bool:
+    """Whether a 2-D point is inside a closed polygon (even-odd rule)."""
+    x, y = point
+    a, b = loop_xy, np.roll(loop_xy, -1, axis=0)
+    crosses = (a[:, 1] > y) != (b[:, 1] > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xs = a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return bool(np.count_nonzero(crosses & (xs > x)) % 2)
 
 
 # -- figure --------------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .checks import check_points, check_rotations
+from .checks import check_array, check_number, check_points, check_rotations, check_unit_quaternion
 from .errors import InputError
 
 if TYPE_CHECKING:
@@ -49,6 +49,18 @@ class CellLayout:
     base_orientation_xyzw: tuple[float, float, float, float] = (0.0, 0.0, math.sqrt(0.5),
                                                                 math.sqrt(0.5))
     stand_size_mm: tuple[float, float, float] = (250.0, 250.0, 750.0)
+
+    def __post_init__(self):
+        put = object.__setattr__
+        check_number(self.station_x_mm, "layout.station_x_mm")
+        put(self, "base_position_mm",
+            tuple(check_array(self.base_position_mm, "layout.base_position_mm", (3,)).tolist()))
+        put(self, "base_orientation_xyzw", tuple(check_unit_quaternion(
+            self.base_orientation_xyzw, "layout.base_orientation_xyzw").tolist()))
+        size = check_array(self.stand_size_mm, "layout.stand_size_mm", (3,))
+        if not (size > 0).all():
+            raise InputError(f"layout.stand_size_mm must be 3 lengths > 0 in mm, got {size.tolist()}")
+        put(self, "stand_size_mm", tuple(size.tolist()))
 
     def sole_to_world(self, points_mm, rotations=None, *, offset_xy_mm=(0.0, 0.0),
                       yaw_deg: float = 0.0):

@@ -51,7 +51,8 @@ def _import_pybullet_quietly():
 
 pb = _import_pybullet_quietly()
 
-__all__ = ["M_PER_MM", "to_m", "to_mm", "World", "RayHits", "JointInfo", "TopView"]
+__all__ = ["M_PER_MM", "to_m", "to_mm", "World", "RayHits", "JointInfo", "TopView",
+           "check_display"]
 
 logger = logging.getLogger(__name__)
 
@@ -152,6 +153,44 @@ class TopView:
         return np.column_stack([(u[:, 0] + 1) / 2 * width, (1 - u[:, 1]) / 2 * height])
 
 
+def check_display() -> None:
+    """Check that an X display answers before PyBullet's GUI is asked for one: without it
+    PyBullet prints "cannot connect to X server" and ends the whole process (status 1).
+
+    Raises:
+        SimulationError: ``DISPLAY`` is unset, malformed, or nothing answers there.
+    """
+    import socket
+
+    if sys.platform in ("darwin", "win32"):  # PyBullet's GUI uses the native window system there
+        return
+    display = os.environ.get("DISPLAY", "")
+    if not display:
+        raise SimulationError("the PyBullet GUI needs a display and DISPLAY is not set "
+                              "(run without --gui, or under xvfb-run)")
+    host, _, rest = display.rpartition(":")
+    try:
+        number = int(rest.split(".")[0])
+    except ValueError:
+        raise SimulationError(f"the PyBullet GUI needs a display; DISPLAY={display!r} is not "
+                              "HOST:NUMBER") from None
+    try:
+        if host in ("", "unix") or host.startswith("/"):
+            path = host if host.startswith("/") else f"/tmp/.X11-unix/X{number}"
+            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+                sock.settimeout(2.0)
+                try:
+                    sock.connect(path)
+                except OSError:  # Linux's abstract socket of the same name
+                    sock.connect("\0" + path)
+        else:
+            with socket.create_connection((host, 6000 + number), timeout=2.0):
+                pass
+    except OSError as exc:
+        raise SimulationError(f"the PyBullet GUI needs a display; none answers at "
+                              f"DISPLAY={display} ({exc.strerror or exc})") from None
+
+
 class World:
     """One PyBullet physics client and the cell's bodies in it; a context manager.
 
@@ -163,12 +202,19 @@ class World:
 
     def __init__(self, gui: bool = False, timestep_s: float = 1e-3,
                  gravity_mm_s2=(0.0, 0.0, -9810.0)):
+        self.client = -1
         if not timestep_s > 0:
             raise InputError(f"timestep_s must be > 0, got {timestep_s}")
         self.gui = gui
         self.timestep_s = float(timestep_s)
-        mode = pb.GUI if gui else pb.DIRECT
-        self.client = pb.connect(mode)
+        if gui:
+            from .quiet import to_log
+
+            check_display()
+            with to_log(logger):  # the GUI's OpenGL report on stdout
+                self.client = pb.connect(pb.GUI)
+        else:
+            self.client = pb.connect(pb.DIRECT)
         if self.client < 0:
             raise SimulationError("could not connect to PyBullet" + (" (GUI needs a display)" if gui else ""))
         pb.setTimeStep(self.timestep_s, physicsClientId=self.client)
@@ -209,15 +255,18 @@ class World:
                 from the collision shapes).
 
         Raises:
-            InputError: the file is missing or PyBullet cannot parse it.
+            InputError: the file is missing or a folder, or PyBullet cannot parse it.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(f"{path}: no such URDF file")
+        from .io import check_readable
+
+        path = check_readable(path, "URDF file")
+        from .quiet import to_log
+
         flags = pb.URDF_USE_INERTIA_FROM_FILE if inertia_from_file else 0
-        try:
-            return pb.loadURDF(str(path), to_m(position_mm).tolist(), list(orientation_xyzw),
-                               useFixedBase=fixed, flags=flags, physicsClientId=self.client)
+        try:  # PyBullet's b3Warning lines (no inertia, no axis...) go to the log, not stdout
+            with to_log(logger):
+                return pb.loadURDF(str(path), to_m(position_mm).tolist(), list(orientation_xyzw),
+                                   useFixedBase=fixed, flags=flags, physicsClientId=self.client)
         except pb.error as exc:
             raise InputError(f"{path}: PyBullet cannot load this URDF ({exc})") from None
 

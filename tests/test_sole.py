@@ -195,7 +195,10 @@ def test_load_user_mesh_moves_it_into_the_sole_frame(tmp_path):
     sole = load_sole(tmp_path / "box.obj")
     np.testing.assert_allclose(sole.origin_mm, [100, -50, 30], atol=1e-9)
     np.testing.assert_allclose(sole.vertices.min(0), [-100, -40, 0], atol=1e-9)
-    assert sole.rim is None and not sole.has_ground_truth
+    # no rim given: the mesh's own top edge, the box's top rectangle (z = 20 mm, 200 x 80 mm)
+    assert sole.rim_source == "mesh" and sole.has_ground_truth
+    np.testing.assert_allclose(sole.rim[:, 2], 20.0, atol=1e-9)
+    np.testing.assert_allclose(np.ptp(sole.rim[:, :2], axis=0), [200, 80], atol=1e-9)
     inverted = trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False)
     inverted.export(tmp_path / "inverted.ply")
     fixed = load_sole(tmp_path / "inverted.ply")
@@ -216,7 +219,7 @@ def test_bad_user_meshes(tmp_path):
     (tmp_path / "empty.stl").write_bytes(b"")
     with pytest.raises(MeshError, match="empty.stl"):
         load_sole(tmp_path / "empty.stl")
-    with pytest.raises(MeshError, match="no such mesh file"):
+    with pytest.raises(MeshError, match="missing.stl: no such file"):
         load_sole(tmp_path / "missing.stl")
     (tmp_path / "sole.step").write_text("ISO-10303-21;\n")
     with pytest.raises(MeshError, match="unsupported mesh format '.step'"):

@@ -104,8 +104,23 @@ def apply_setting_options(args, settings: dict, options: dict) -> dict:
 
 
 def option_for(name: str | None, options: dict) -> str | None:
-    """The flag whose settings path ends in ``name`` (a settings error's field), if any."""
+    """The flag of a settings error's field ``name``: the option whose settings path is ``name``
+    (a dotted path, e.g. ``glue.flow_mm3_s``), else, for a plain name, whose path ends in it."""
+    if not name:
+        return None
     for flag, (path, *_) in options.items():
-        if name and path.split(".")[-1] == name:
+        if path == name:
+            return flag
+    for flag, (path, *_) in options.items():
+        if "." not in name and path.split(".")[-1] == name:
             return flag
     return None
+
+
+def name_option(exc: Exception, flags: dict) -> Exception:
+    """Put the option behind an error's ``name`` attribute in front of its message
+    (``--rate: ...``); ``flags`` maps names to options. Returns the error, changed in place."""
+    flag = flags.get(getattr(exc, "name", None) or "")
+    if flag and not str(exc).startswith(flag):
+        exc.args = (f"{flag}: {exc}", *exc.args[1:])
+    return exc

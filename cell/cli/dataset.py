@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
-import sys
 
 from ._common import nonnegative_int, positive_int
 
@@ -61,31 +59,17 @@ def add_parser(sub) -> None:
     v.set_defaults(func=run_verify)
 
 
-class _Terminated(BaseException):
-    """SIGTERM, raised in the main thread so the run writes its index before it ends."""
-
-
-def _terminate(signum, frame):
-    raise _Terminated
-
-
 def run(args) -> int:
     missing = [f"--{k}" for k in ("n", "out") if getattr(args, k) is None]
     if missing:
         args.parser.error(f"the following arguments are required: {', '.join(missing)}")
     from ..dataset import generate_dataset
 
-    previous = signal.signal(signal.SIGTERM, _terminate)
-    try:
-        res = generate_dataset(args.n, args.out, seed=args.seed, backend=args.backend,
-                               workers=args.workers, ray_address=args.ray_address,
-                               sample_fn=args.sample_fn, sample_kwargs=dict(args.param),
-                               sample_format=args.sample_format, progress=not args.no_progress)
-    except _Terminated:
-        print("solecell dataset: terminated", file=sys.stderr)
-        return 143
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    # SIGTERM unwinds as cell.cli.Terminated (exit 143): the index is written on the way out
+    res = generate_dataset(args.n, args.out, seed=args.seed, backend=args.backend,
+                           workers=args.workers, ray_address=args.ray_address,
+                           sample_fn=args.sample_fn, sample_kwargs=dict(args.param),
+                           sample_format=args.sample_format, progress=not args.no_progress)
     remade = f", {res.remade} corrupt remade" if res.remade else ""
     print(f"{res.out_dir}: {res.done + res.skipped}/{res.n} samples complete "
           f"({res.done} made now, {res.skipped} found complete, {res.failed} failed{remade}) "

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import positive_float, positive_int, unit_float
+from ._common import name_option, positive_float, positive_int, unit_float
 
 
 def add_parser(sub) -> None:
@@ -32,9 +32,13 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
-    import warnings
+_FLAGS = {"v_max": "--v-max", "a_max": "--a-max", "speed": "--speed", "rate_hz": "--rate",
+          "grid": "--grid", "beta": "--beta"}
+"""The option behind each planner argument, for messages."""
 
+
+def run(args) -> int:
+    from ..errors import KnotError, LimitError
     from ..io import check_writable, read_points_csv
     from ..planner import plan, plot_trajectory
 
@@ -42,13 +46,17 @@ def run(args) -> int:
     if args.plot:
         check_writable(args.plot, args.force)
     knots = read_points_csv(args.knots)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    try:  # warnings (an absurd plan, dropped duplicates) are printed by cell.cli.main
         traj = plan(knots, beta=args.beta, v_max=args.v_max, a_max=args.a_max, timing=args.timing,
                     closed=args.closed or False, speed=args.speed, per_axis=args.per_axis,
                     drop_duplicates=args.drop_duplicates, grid=args.grid)
-    for w in caught:
-        print(f"solecell plan: warning: {w.message}")
+        traj.times(args.rate)  # the sample count is checked before anything is written
+    except KnotError as exc:  # the option, not the API's argument
+        exc.args = (str(exc).replace("pass drop_duplicates=True", "pass --drop-duplicates"),)
+        raise
+    except LimitError as exc:
+        name_option(exc, _FLAGS)
+        raise
     traj.to_csv(args.output, args.rate, force=args.force)
     if args.plot:
         plot_trajectory(traj, args.plot, rate_hz=args.rate, force=args.force)

@@ -54,12 +54,25 @@ def run(args) -> int:
     from ..toolframes import nozzle_down, offset_along_tool, tool_rotations
     from ..world import World
 
+    import sys
+
+    from ..limits import MAX_SAMPLES, check_cycle
+    from ..plausible import check_path_on_knots
+
     check_writable(args.out, args.force)
     if args.urdf and not args.tool_link:
         raise InputError("--urdf needs --tool-link NAME (the link whose frame is the TCP)")
     cols = read_csv(args.traj, ("t_s", "x_mm", "y_mm", "z_mm"))
     t = cols["t_s"]
     pos = np.column_stack([cols["x_mm"], cols["y_mm"], cols["z_mm"]])
+    if len(t) > MAX_SAMPLES:
+        raise InputError(f"{args.traj}: {len(t)} samples; at most {MAX_SAMPLES:.0e} "
+                         "(cell.limits.MAX_SAMPLES)")
+    if len(t) > 1 and not np.all(np.diff(t) > 0):
+        first = int(np.flatnonzero(~(np.diff(t) > 0))[0]) + 1
+        raise InputError(f"{args.traj}: t_s must increase; sample {first} does not "
+                         f"({t[first]:.6g} s after {t[first - 1]:.6g} s)")
+    check_cycle(float(t[-1] - t[0]), "t_s")
     knots = None
     if args.knots:
         k = read_csv(args.knots, KNOT_COLUMNS)
@@ -70,11 +83,13 @@ def run(args) -> int:
         else:  # fractional knot index: the nearest spot on the closed knot polygon
             _, seg, frac = project_to_loop(pos, knots)
             phase = seg + frac
+        check_path_on_knots(pos, knots, args.traj)
         rot = tool_rotations(normals, tangents, phase, tilt_deg=args.tilt, lead_deg=args.lead)
     else:
         if args.tilt or args.lead:
             raise InputError("--tilt and --lead need --knots (the knot frames give the normals)")
         rot = nozzle_down(len(pos))
+        check_path_on_knots(pos, None, args.traj)
     pos = offset_along_tool(pos, rot, args.standoff)
     layout = CellLayout()
     pos_w, rot_w = layout.sole_to_world(pos, rot)
@@ -87,7 +102,8 @@ def run(args) -> int:
         arm = load_station(world, layout, args.urdf or DEFAULT_URDF, args.tool_link or "tcp")
         if knots is not None:
             check_reach(arm, layout.sole_to_world(knots), what="knot")
-        jt = solve_ik(arm, pos_w, rot_w, t_s=t, method=args.method, progress=True)
+        jt = solve_ik(arm, pos_w, rot_w, t_s=t, method=args.method,
+                      progress=sys.stderr.isatty())  # a bar for a person, not for a log file
         jt.to_csv(args.out, force=args.force)
         log = execute(world, arm, jt, realtime=args.gui)
     s = log.summary()

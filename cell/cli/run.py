@@ -74,6 +74,13 @@ def add_parser(sub) -> None:
     add_setting_options(p, RunSettings(), options())
     p.add_argument("--gui", action="store_true", help="watch in the PyBullet GUI (real time)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--force", action="store_true",
+                       help="replace --out if it is a run folder (never another folder); the old "
+                            "run stays until the new one is complete")
+    again.add_argument("--resume", action="store_true",
+                       help="if --out holds a complete run of the same settings, do nothing; "
+                            "refuse any other existing --out")
     p.set_defaults(func=run)
 
 
@@ -98,11 +105,32 @@ def run(args) -> int:
     from pathlib import Path
 
     from ..cellrun import run_cell
+    from ..errors import InputError, LimitError
+    from ..limits import check_run
+    from ..runfolder import check_replaceable, why_not_resumable
+    from ..world import check_display
 
     settings = settings_from_args(args)
     out = Path(args.out) if args.out else Path("runs") / time.strftime("run-%Y%m%d-%H%M%S")
-    print(f"solecell run -> {out}")
-    res = run_cell(settings, out, gui=args.gui, progress=not args.no_progress)
+    if args.resume and (out.exists() or out.is_symlink()):
+        why = why_not_resumable(out, settings)
+        if why:
+            raise InputError(f"cannot resume: {why}; use --force to replace it or another --out")
+        print(f"{out}: a complete run with these settings is there already; nothing to do")
+        return 0
+    check_replaceable(out, args.force)  # everything that can fail at once, before any work
+    try:
+        check_run(settings)
+        if args.gui:
+            check_display()
+        print(f"solecell run -> {out}")
+        res = run_cell(settings, out, gui=args.gui, progress=not args.no_progress,
+                       force=args.force)
+    except LimitError as exc:  # name the option behind the limit
+        flag = option_for(exc.name, options())
+        if flag:
+            exc.args = (f"{flag}: {exc}", *exc.args[1:])
+        raise
     width = max(len(k) for k in res.summary)
     print(f"\n{'stage':<10} {'wall s':>8}")
     for k, v in res.timings_s.items():

@@ -9,6 +9,7 @@ from ._common import (
     apply_setting_options,
     nonnegative_float,
     nonnegative_int,
+    option_for,
     positive_float,
     unit_float,
 )
@@ -77,6 +78,18 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     """Load or make the sole, scan it, write the cloud, JSON and optional PNG; returns 0."""
+    from ..errors import LimitError
+
+    try:
+        return _run(args)
+    except LimitError as exc:  # name the option behind the limit
+        flag = option_for(getattr(exc, "name", None), options())
+        if flag:
+            exc.args = (f"{flag}: {exc}", *exc.args[1:])
+        raise
+
+
+def _run(args) -> int:
     from dataclasses import asdict
 
     import numpy as np
