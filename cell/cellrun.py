@@ -494,8 +494,8 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
         warnings.append(f"re-timed: the joints' velocity limits slowed the plan by "
                         f"{jt.slowdown:.3f}x (planned {traj.duration:.3f} s, executed "
                         f"{jt.duration:.3f} s)")
-    for w in warnings:
-        logger.warning(w)
+    for w in warnings:  # returned to the caller, who shows them (the CLI: one line each)
+        logger.info(w)
     return CellResult(settings, sole, pose, scan, knots, knot_sets, traj, jt, log, deposit, report,
                       reference, path_sole, arm, body, np.stack([belt.belt_lo, belt.belt_hi]), st,
                       _headline(st), tuple(warnings),

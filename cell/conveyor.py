@@ -62,6 +62,12 @@ class ConveyorConfig:
         check_number(self.belt_length_mm, "belt_length_mm", positive=True)
         check_number(self.jitter_frac, "jitter_frac", low=0.0, high=0.5)
         check_number(self.jitter_tau_s, "jitter_tau_s", positive=True)
+        if self.urdf is not None:  # a path, found before any stage runs
+            if not isinstance(self.urdf, str) or not self.urdf:
+                raise InputError(f"conveyor.urdf must be a file path or none, got {self.urdf!r}")
+            from .io import check_readable
+
+            check_readable(self.urdf, "URDF file")
 
     def travel_mm(self, t_s, *, rng: np.random.Generator | None = None) -> np.ndarray:
         """Belt travel in [mm] since t = 0 at the ascending times ``t_s`` (K,) in [s].

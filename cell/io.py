@@ -88,8 +88,8 @@ def check_readable(path: str | os.PathLike, what: str = "file") -> Path:
     if path.is_dir():
         raise InputError(f"{path} is a folder, not a {what}")
     if not path.exists():
-        raise InputError(f"{path}: no such file" if not path.is_symlink()
-                         else f"{path}: a broken symbolic link, no such file")
+        raise InputError(f"{path}: no such {what}" if not path.is_symlink()
+                         else f"{path}: a broken symbolic link, no such {what}")
     if not path.is_file():
         raise InputError(f"{path} is not a regular file (a FIFO or device?); give a {what}")
     if not os.access(path, os.R_OK):
@@ -195,7 +195,7 @@ def read_csv(path: str | os.PathLike, required: Sequence[str] = ()) -> dict[str,
         InputError: the file is missing, a folder, empty, not numeric, or lacks a required
             column.
     """
-    path = check_readable(path, "CSV file")
+    path = check_readable(path)
     try:
         with path.open(encoding="utf-8-sig") as f:
             header = f.readline().strip()
@@ -265,7 +265,7 @@ def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
             suffix says or was cut short (a binary PLY is checked against its header: open3d
             fills a truncated one up with zeros and reports success).
     """
-    path = check_readable(path, "point cloud file")
+    path = check_readable(path)
     suffix = path.suffix.lower()
     if suffix == ".csv":
         return read_points_csv(path)

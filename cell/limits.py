@@ -11,7 +11,8 @@ import math
 
 from .errors import LimitError
 
-__all__ = ["PLAN_BYTES_PER_KNOT", "MAX_PLAN_BYTES", "MAX_COORD_MM", "MAX_DURATION_S", "MAX_SAMPLES", "MAX_SCAN_RAYS",
+__all__ = ["PLAN_BYTES_PER_KNOT", "MAX_PLAN_BYTES", "MAX_COORD_MM", "MAX_DURATION_S", "MAX_SAMPLES",
+           "MAX_SCAN_RAYS",
            "MAX_CYCLE_S", "rest_to_rest_s", "check_plan_size", "check_samples", "check_cycle",
            "check_scan", "check_run"]
 

@@ -50,7 +50,7 @@ def clean_stale(out: Path) -> list[Path]:
     """Remove what killed runs into ``out`` left: ``.NAME.partial-PID`` folders of processes that
     are gone; a ``.NAME.old-PID`` (a replaced run whose replacement was cut short) is put back as
     ``NAME`` when ``NAME`` is missing, else removed. Returns the paths removed or restored."""
-    done = []
+    done: list[Path] = []
     if not out.parent.is_dir():
         return done
     for entry in out.parent.iterdir():

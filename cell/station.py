@@ -59,7 +59,7 @@ class CellLayout:
             self.base_orientation_xyzw, "layout.base_orientation_xyzw").tolist()))
         size = check_array(self.stand_size_mm, "layout.stand_size_mm", (3,))
         if not (size > 0).all():
-            raise InputError(f"layout.stand_size_mm must be 3 lengths > 0 in mm, got {size.tolist()}")
+            raise InputError(f"layout.stand_size_mm must be 3 positive sizes, got {size.tolist()}")
         put(self, "stand_size_mm", tuple(size.tolist()))
 
     def sole_to_world(self, points_mm, rotations=None, *, offset_xy_mm=(0.0, 0.0),

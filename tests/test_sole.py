@@ -219,7 +219,7 @@ def test_bad_user_meshes(tmp_path):
     (tmp_path / "empty.stl").write_bytes(b"")
     with pytest.raises(MeshError, match="empty.stl"):
         load_sole(tmp_path / "empty.stl")
-    with pytest.raises(MeshError, match="missing.stl: no such file"):
+    with pytest.raises(MeshError, match="missing.stl: no such mesh file"):
         load_sole(tmp_path / "missing.stl")
     (tmp_path / "sole.step").write_text("ISO-10303-21;\n")
     with pytest.raises(MeshError, match="unsupported mesh format '.step'"):

@@ -42,6 +42,8 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    import sys
+
     import numpy as np
 
     from ..arm import DEFAULT_URDF, check_reach
@@ -50,14 +52,11 @@ def run(args) -> int:
     from ..geometry import project_to_loop
     from ..ik import solve_ik
     from ..io import check_writable, read_csv
+    from ..limits import MAX_SAMPLES, check_cycle
+    from ..plausible import check_path_on_knots
     from ..station import CellLayout, load_station
     from ..toolframes import nozzle_down, offset_along_tool, tool_rotations
     from ..world import World
-
-    import sys
-
-    from ..limits import MAX_SAMPLES, check_cycle
-    from ..plausible import check_path_on_knots
 
     check_writable(args.out, args.force)
     if args.urdf and not args.tool_link:
