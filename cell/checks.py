@@ -166,8 +166,9 @@ def check_rotations(r: Any, n: int | None = None, name: str = "rotations",
         InputError: wrong shape, or the index of the first matrix that is not a rotation.
     """
     a = check_array(r, name, (n, 3, 3))
-    err = np.abs(np.einsum("nji,njk->nik", a, a) - np.eye(3)).max(axis=(1, 2)) if len(a) else []
-    bad = np.flatnonzero((np.asarray(err) > tol) | (np.linalg.det(a) <= 0)) if len(a) else []
+    err = np.abs(np.einsum("nji,njk->nik", a, a) - np.eye(3)).max(axis=(1, 2)) if len(a) \
+        else np.zeros(0)
+    bad = np.flatnonzero((err > tol) | (np.linalg.det(a) <= 0)) if len(a) else np.zeros(0, int)
     if len(bad):
         raise InputError(f"{name}[{int(bad[0])}] is not a proper rotation matrix")
     return a

@@ -282,7 +282,7 @@ def read_point_cloud(path: str | os.PathLike) -> np.ndarray:
     from .quiet import to_log
 
     with to_log(logger, logging.DEBUG):  # open3d and RPly print their own complaints
-        pcd = o3d.io.read_point_cloud(str(path))
+        pcd = o3d.io.read_point_cloud(path)
     pts = np.asarray(pcd.points, dtype=float)
     if pts.size == 0 and path.stat().st_size > 0 and suffix == ".ply":
         raise InputError(f"{path}: not a readable PLY point cloud")
@@ -303,7 +303,7 @@ def write_point_cloud(path: str | os.PathLike, points: np.ndarray, *, force: boo
     from .quiet import to_log
 
     with atomic_path(path, force, verify=verify) as tmp, to_log(logger, logging.DEBUG):
-        if not o3d.io.write_point_cloud(str(tmp), pcd, write_ascii=False):
+        if not o3d.io.write_point_cloud(tmp, pcd, write_ascii=False):
             raise InputError(f"{path}: open3d could not write this format")
     return Path(path)
 

@@ -19,12 +19,14 @@ one band of quads between the footprint and the top outline, inset by the draft 
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
 import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -140,7 +142,7 @@ class SoleSpec:
             raise InputError(f"SoleSpec has no field(s) {', '.join(sorted(unknown))}")
         cup = rng.random() < 0.3
         n_bumps = int(rng.integers(0, 6))
-        drawn = dict(
+        drawn: dict[str, Any] = dict(
             size_eu=float(rng.integers(36, 48)),
             side=str(rng.choice(SIDES)),
             width_scale=float(rng.uniform(0.93, 1.07)),
@@ -248,6 +250,8 @@ class Sole:
             for key, pts, nrm, inw in (("rim", self.rim, self.rim_normal, self.rim_inward),
                                        ("glue_path", self.glue_path, self.glue_normal,
                                         self.glue_inward)):
+                if pts is None or nrm is None or inw is None:
+                    raise InputError(f"the sole's {key} has no frames to write")
                 extra = {c: v for c, v in zip(("nx", "ny", "nz", "ix", "iy", "iz"),
                                               np.hstack([nrm, inw]).T, strict=True)}
                 write_points_csv(paths[key], pts, extra=extra, force=force)
@@ -395,8 +399,7 @@ def make_sole(spec: SoleSpec = SoleSpec(), *, margin_mm: float = 0.0) -> Sole:
         return np.where(j == 0, 0, np.where(j == n, 1 + (n - 1) * (r + 1), 1 + (j - 1) * (r + 1) + k))
 
     ring_top = np.r_[g(np.arange(n + 1), 0), g(np.arange(n - 1, 0, -1), r)]  # top ring ids, CCW
-    j, k = np.meshgrid(np.arange(1, n - 1), np.arange(r), indexing="ij")
-    j, k = j.ravel(), k.ravel()
+    j, k = (m.ravel() for m in np.meshgrid(np.arange(1, n - 1), np.arange(r), indexing="ij"))
     a, b, c, d = g(j, k), g(j + 1, k), g(j + 1, k + 1), g(j, k + 1)
     kk = np.arange(r)
     top_f = np.vstack([np.column_stack([a, b, c]), np.column_stack([a, c, d]),
@@ -582,14 +585,21 @@ def _check_ply_mesh_size(path: Path, size: int) -> None:
 
 
 def mesh_extent_mm(path: str | os.PathLike) -> np.ndarray:
-    """(3,) bounding-box size of a mesh file in its own units (mm for a sole), read by trimesh.
+    """(3,) bounding-box size of a mesh file in its own units (mm for a sole), read by trimesh
+    (once per file version: a run's checks ask for it more than once).
 
     Raises:
         MeshError: as :func:`check_mesh_file`, or trimesh cannot read it.
     """
+    path = check_mesh_file(path)
+    st = path.stat()
+    return _extent(str(path.resolve()), st.st_mtime_ns, st.st_size).copy()
+
+
+@functools.lru_cache(maxsize=8)
+def _extent(path: str, mtime_ns: int, size: int) -> np.ndarray:
     import trimesh
 
-    path = check_mesh_file(path)
     try:
         from .quiet import to_log
 
@@ -770,18 +780,19 @@ def plot_sole(sole: Sole, path: str | os.PathLike, *, force: bool = False) -> Pa
     fig, (ax, ax2) = figure(2, 1, figsize=(9, 6.5), gridspec_kw={"height_ratios": [3, 1]})
     tpc = ax.tripcolor(v[:, 0], v[:, 1], top, v[:, 2], shading="gouraud", cmap="viridis")
     fig.colorbar(tpc, ax=ax, label="z [mm]", shrink=0.8)
-    if sole.has_ground_truth:
-        for loop, style, label in ((sole.rim, "r-", "rim"), (sole.glue_path, "w--", "glue path")):
+    rim, glue = sole.rim, sole.glue_path
+    if rim is not None and glue is not None:
+        for loop, style, label in ((rim, "r-", "rim"), (glue, "w--", "glue path")):
             closed = np.vstack([loop, loop[:1]])
             ax.plot(closed[:, 0], closed[:, 1], style, lw=1.2, label=label)
-        ax.plot(*sole.rim[0, :2], "ko", ms=6, label="start (heel)")
-        k = len(sole.rim) // 8
-        ax.annotate("", sole.rim[k + 5, :2], sole.rim[k, :2],
+        ax.plot(*rim[0, :2], "ko", ms=6, label="start (heel)")
+        k = len(rim) // 8
+        ax.annotate("", rim[k + 5, :2], rim[k, :2],
                     arrowprops={"arrowstyle": "->", "color": "k", "lw": 1.5})
         ax.legend(loc="upper right", fontsize=8)
-        s = arc_length(sole.rim, closed=False)
-        ax2.plot(s, sole.rim[:, 2], "r-", lw=1, label="rim")
-        ax2.plot(s, sole.glue_path[:, 2], "k--", lw=1, label="glue path")
+        s = arc_length(rim, closed=False)
+        ax2.plot(s, rim[:, 2], "r-", lw=1, label="rim")
+        ax2.plot(s, glue[:, 2], "k--", lw=1, label="glue path")
         ax2.set_xlabel("arc length from the heel [mm]")
         ax2.legend(fontsize=8)
     else:

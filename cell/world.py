@@ -287,10 +287,10 @@ class World:
         was = gc.isenabled()
         gc.disable()
         try:
-            v, f = v.tolist(), f.ravel().tolist()  # once for both shapes
-            col = pb.createCollisionShape(pb.GEOM_MESH, vertices=v, indices=f,
+            vl, fl = v.tolist(), f.ravel().tolist()  # once for both shapes
+            col = pb.createCollisionShape(pb.GEOM_MESH, vertices=vl, indices=fl,
                                           physicsClientId=self.client)
-            vis = pb.createVisualShape(pb.GEOM_MESH, vertices=v, indices=f, rgbaColor=list(rgba),
+            vis = pb.createVisualShape(pb.GEOM_MESH, vertices=vl, indices=fl, rgbaColor=list(rgba),
                                        physicsClientId=self.client)
         finally:
             if was:

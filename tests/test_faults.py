@@ -233,6 +233,21 @@ def test_stale_partial_runs_of_dead_processes_are_removed(tmp_path):
     assert (tmp_path / "r").is_dir() and not old.exists()
 
 
+def test_the_next_run_removes_what_a_killed_run_left(tmp_path, capsys, monkeypatch):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    (tmp_path / f".r.partial-{dead}").mkdir()  # as SIGKILL leaves it
+    (tmp_path / f".r.partial-{dead}" / "cloud.ply").write_text("half")
+
+    def fails(settings, world, **kwargs):
+        raise cellrun.CellError("a stage failed")
+
+    monkeypatch.setattr(cellrun, "simulate", fails)
+    assert main(["run", "--out", str(tmp_path / "r"), "--no-progress"]) == 2
+    assert _err_line(capsys) == "solecell run: error: a stage failed"
+    assert _names(tmp_path) == []
+
+
 def _fake_run(folder: Path, settings: RunSettings, files=("knots.csv",)) -> Path:
     """A run folder as write_run leaves it, without running the cell."""
     folder.mkdir()

@@ -51,10 +51,10 @@ def run(args) -> int:
     check_writable(png, args.force)  # before anything is written: all or nothing
     paths = sole.save(args.out, force=args.force, fmt=args.format)
     plot_sole(sole, png, force=args.force)
-    e = sole.extent_mm
+    e, rim = sole.extent_mm, sole.rim if sole.rim is not None else np.zeros((0, 3))
     print(f"sole EU {spec.size_eu:g} {spec.side}: {e[0]:.1f} x {e[1]:.1f} x {e[2]:.1f} mm, "
-          f"{len(sole.faces)} triangles, rim {loop_length(sole.rim):.1f} mm "
-          f"({len(sole.rim)} points)")
+          f"{len(sole.faces)} triangles, rim {loop_length(rim) if len(rim) else 0.0:.1f} mm "
+          f"({len(rim)} points)")
     for p in (*paths.values(), png):
         print(f"wrote {p}")
     return 0
