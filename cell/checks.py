@@ -17,8 +17,8 @@ import numpy as np
 
 from .errors import InputError, LimitError, ScanError
 
-__all__ = ["check_number", "check_int", "check_bool", "check_choice", "check_points", "check_array",
-           "check_cloud", "check_rotations", "check_unit_quaternion"]
+__all__ = ["check_number", "check_int", "check_bool", "check_increasing", "check_choice",
+           "check_points", "check_array", "check_cloud", "check_rotations", "check_unit_quaternion"]
 
 
 def check_number(value: Any, name: str, *, positive: bool = False, low: float | None = None,
@@ -83,6 +83,23 @@ def check_bool(value: Any, name: str) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise InputError(f"{name} must be true or false, got {value!r}")
     return bool(value)
+
+
+def check_increasing(t: Any, name: str = "t_s") -> np.ndarray:
+    """A finite (N,) array whose every value is larger than the one before (sample times).
+
+    Raises:
+        InputError: naming the first sample that does not increase (``index``) and its value.
+    """
+    a = check_array(t, name, (None,))
+    bad = np.flatnonzero(~(np.diff(a) > 0))
+    if len(bad):
+        i = int(bad[0]) + 1
+        exc = InputError(f"{name} must increase; sample {i} does not ({a[i]:.6g} after "
+                         f"{a[i - 1]:.6g})")
+        exc.index = i  # type: ignore[attr-defined]
+        raise exc
+    return a
 
 
 def check_choice(value: Any, name: str, choices: Iterable[str]) -> str:

@@ -32,12 +32,13 @@ from .arm import Arm, check_reach
 from .checks import (
     check_array,
     check_choice,
+    check_increasing,
     check_int,
     check_number,
     check_points,
     check_rotations,
 )
-from .errors import InputError, ReachError
+from .errors import ReachError
 from .io import write_csv
 from .world import M_PER_MM, to_m
 
@@ -284,11 +285,7 @@ def solve_ik(arm: Arm, positions_mm, rotations, *, t_s=None, q0=None, method: st
     p = check_points(positions_mm, "positions_mm")
     r = check_rotations(rotations, len(p))
     n = len(p)
-    t = np.arange(n) * 1e-3 if t_s is None else check_array(t_s, "t_s", (n,))
-    if n > 1 and not np.all(np.diff(t) > 0):
-        first = int(np.flatnonzero(~(np.diff(t) > 0))[0]) + 1  # the first, not the largest drop
-        raise InputError(f"t_s must increase; sample {first} does not ({t[first]:.6g} s after "
-                         f"{t[first - 1]:.6g} s)")
+    t = np.arange(n) * 1e-3 if t_s is None else check_increasing(check_array(t_s, "t_s", (n,)))
     check_choice(method, "method", ("dls", "pybullet"))
     check_number(tol_mm, "tol_mm", positive=True)
     check_number(tol_deg, "tol_deg", positive=True)

@@ -598,7 +598,7 @@ def test_messages_name_options_and_the_first_bad_sample(tmp_path, capsys):
     np.savetxt(traj, np.column_stack([t, np.tile([800.0, 0.0, 30.0], (6, 1))]), delimiter=",",
                header="t_s,x_mm,y_mm,z_mm", comments="")
     assert main(["robot", str(traj), "-o", str(tmp_path / "j.csv")]) == 2
-    assert "t_s must increase; sample 2 does not (0.0005 s after 0.001 s)" in _err_line(capsys)
+    assert "t_s must increase; sample 2 does not (0.0005 after 0.001)" in _err_line(capsys)
 
 
 # -- 6. the GUI without a display; libraries' own output ----------------------------------------

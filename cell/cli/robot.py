@@ -47,6 +47,7 @@ def run(args) -> int:
     import numpy as np
 
     from ..arm import DEFAULT_URDF, check_reach
+    from ..checks import check_increasing
     from ..errors import InputError
     from ..execute import execute
     from ..geometry import project_to_loop
@@ -67,10 +68,10 @@ def run(args) -> int:
     if len(t) > MAX_SAMPLES:
         raise InputError(f"{args.traj}: {len(t)} samples; at most {MAX_SAMPLES:.0e} "
                          "(cell.limits.MAX_SAMPLES)")
-    if len(t) > 1 and not np.all(np.diff(t) > 0):
-        first = int(np.flatnonzero(~(np.diff(t) > 0))[0]) + 1
-        raise InputError(f"{args.traj}: t_s must increase; sample {first} does not "
-                         f"({t[first]:.6g} s after {t[first - 1]:.6g} s)")
+    try:
+        check_increasing(t, "t_s")
+    except InputError as exc:
+        raise InputError(f"{args.traj}: {exc}") from None
     check_cycle(float(t[-1] - t[0]), "t_s")
     knots = None
     if args.knots:

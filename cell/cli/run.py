@@ -108,7 +108,6 @@ def run(args) -> int:
     from ..errors import InputError, LimitError
     from ..limits import check_run
     from ..runfolder import check_replaceable, why_not_resumable
-    from ..world import check_display
 
     settings = settings_from_args(args)
     out = Path(args.out) if args.out else Path("runs") / time.strftime("run-%Y%m%d-%H%M%S")
@@ -122,6 +121,8 @@ def run(args) -> int:
     try:
         check_run(settings)
         if args.gui:
+            from ..world import check_display
+
             check_display()
         print(f"solecell run -> {out}")
         res = run_cell(settings, out, gui=args.gui, progress=not args.no_progress,
