@@ -2,13 +2,15 @@
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cell.checks import (
     check_array,
+    check_bool,
     check_choice,
     check_cloud,
+    check_increasing,
     check_int,
     check_number,
     check_points,
@@ -81,6 +83,7 @@ def test_cloud():
         check_cloud(np.zeros((4, 2)))
 
 
+@settings(deadline=None)  # the first example imports scipy (~0.4 s)
 @given(st.lists(st.floats(-3, 3), min_size=3, max_size=3))
 def test_rotations_accept_rotations_reject_others(rv):
     from scipy.spatial.transform import Rotation
@@ -97,3 +100,21 @@ def test_unit_quaternion():
     np.testing.assert_allclose(check_unit_quaternion([0, 0, 0, 1.0005]), [0, 0, 0, 1])
     with pytest.raises(InputError, match="unit quaternion"):
         check_unit_quaternion([0, 0, 0, 2])
+
+
+def test_bool_is_true_or_false_itself():
+    assert check_bool(True, "flag") is True and check_bool(np.bool_(False), "flag") is False
+    for bad in (1, 0, "no", None, [True]):
+        with pytest.raises(InputError, match="flag must be true or false"):
+            check_bool(bad, "flag")
+
+
+@given(st.lists(st.floats(0.001, 1.0), min_size=2, max_size=30), st.integers(0, 28))
+def test_increasing_names_the_first_sample_that_does_not(steps, k):
+    t = np.cumsum(steps)
+    np.testing.assert_array_equal(check_increasing(t), t)
+    k = k % (len(t) - 1) + 1
+    t[k:] -= 2 * t[-1]  # sample k drops below sample k - 1, and later ones drop as well
+    with pytest.raises(InputError, match=f"t_s must increase; sample {k} does not") as err:
+        check_increasing(t)
+    assert err.value.index == k
