@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import pkgutil
 import signal
 import sys
@@ -64,8 +65,14 @@ class Terminated(BaseException):
     folders removed, a dataset's index written) before it exits with status 143."""
 
 
-def _terminate(signum, frame):
-    raise Terminated
+_SIGNALLED: list[int] = []  # the signals that arrived during the command
+
+
+def _on_signal(signum, frame):
+    # a library may wrap what the handler raises (an extension module interrupted while it
+    # initialises raises "ImportError: initialization failed"): the signal is remembered too
+    _SIGNALLED.append(signum)
+    raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
 
 def _one_line(exc: BaseException) -> str:
@@ -95,38 +102,57 @@ def main(argv: list[str] | None = None) -> int:
         else:  # the libraries' own warnings are not this command's lines
             logger.debug("%s:%s: %s: %s", filename, lineno, category.__name__, message)
 
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        _SIGNALLED.clear()
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _on_signal)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if ignored
+            previous[signal.SIGINT] = signal.signal(signal.SIGINT, _on_signal)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always", CellWarning)
             warnings.showwarning = show
             return int(args.func(args) or 0)
-    except CellError as exc:
-        print(f"{name}: error: {_one_line(exc)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        wrapped = bool(_SIGNALLED) and not isinstance(exc, (Terminated, KeyboardInterrupt))
+        if wrapped:
+            logger.debug("the signal arrived as %r", exc, exc_info=True)
+            exc = Terminated() if _SIGNALLED[0] == signal.SIGTERM else KeyboardInterrupt()
+        status = _status(name, exc)
+        if wrapped:
+            # what was interrupted is half-initialised: open3d's, stopped while it loads, reports
+            # "leaks" and exits 1 at interpreter shutdown. Ours has unwound: end here instead.
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(status)
+        return status
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _status(name: str, exc: BaseException) -> int:
+    """One line on stderr for what ended the command, and its exit status."""
+    if isinstance(exc, (SystemExit, GeneratorExit)):  # argparse's usage errors: its own line
+        raise exc
+    if isinstance(exc, KeyboardInterrupt):
         print(f"{name}: interrupted", file=sys.stderr)
         return 130
-    except Terminated:
+    if isinstance(exc, Terminated):
         print(f"{name}: terminated", file=sys.stderr)
         return 143
-    except MemoryError:
-        print(f"{name}: error: out of memory (ask for less: see 'Errors and guarantees' in the "
-              "README for the limits)", file=sys.stderr)
+    if isinstance(exc, CellError):
+        print(f"{name}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
-    except OSError as exc:
-        logger.debug("traceback", exc_info=True)
-        print(f"{name}: error: {_os_error(exc)}", file=sys.stderr)
-        return 2
-    except Exception as exc:  # a library's error that SoleCell did not wrap: still one line
-        logger.debug("traceback", exc_info=True)
-        print(f"{name}: error: {type(exc).__name__}: {_one_line(exc)} (unexpected; -vv shows the "
-              "traceback)", file=sys.stderr)
-        return 2
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    logger.debug("traceback", exc_info=exc)
+    if isinstance(exc, MemoryError):
+        why = "out of memory (ask for less: see 'Errors and guarantees' in the README for the limits)"
+    elif isinstance(exc, OSError):
+        why = _os_error(exc)
+    else:  # a library's error that SoleCell did not wrap: still one line
+        why = f"{type(exc).__name__}: {_one_line(exc)} (unexpected; -vv shows the traceback)"
+    print(f"{name}: error: {why}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":  # pragma: no cover
