@@ -420,16 +420,16 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
              progress: bool = False, realtime: bool = False) -> CellResult:
     """Run every stage of one cycle in ``world`` and return the results; writes nothing.
 
+    The work is estimated first (:func:`cell.limits.check_run`) and refused above the limits
+    before any stage runs. Warnings of the stages (:class:`~cell.errors.CellWarning`: a part that
+    does not look like a sole, an absurd plan) become lines of ``CellResult.warnings``.
+
     Args:
         settings: the run's settings.
         world: an empty :class:`~cell.world.World` (the caller owns and closes it).
         also_knots: more knot counts to extract from the same scan (in ``knot_sets``).
         progress: a progress bar per stage.
         realtime: execute at wall-clock pace (for the GUI).
-
-    The work is estimated first (:func:`cell.limits.check_run`) and refused above the limits
-    before any stage runs. Warnings of the stages (:class:`~cell.errors.CellWarning`: a part that
-    does not look like a sole, an absurd plan) become lines of ``CellResult.warnings``.
 
     Raises:
         LimitError: the cycle would exceed a limit of :mod:`cell.limits`.

@@ -456,15 +456,15 @@ def make_sole(spec: SoleSpec = SoleSpec(), *, margin_mm: float = 0.0) -> Sole:
     return sole
 
 
-def _offset_on_surface(rim, inward_h, margin, top_z, vertices, faces, steps: int = 161):
+def _offset_on_surface(rim, inward_h, margin, top_z, vertices, faces, n_steps: int = 161):
     """Glue path: each rim point moved inward along the top surface by ``margin`` (arc length).
 
     The horizontal offset that gives that surface length comes from ``top_z(x, y)`` (the height
     function of a generated sole, or the mesh's own heights); the height of the moved point is
-    read from the mesh itself (a vertical ray), so it lies on it. ``steps`` samples of height
+    read from the mesh itself (a vertical ray), so it lies on it. ``n_steps`` samples of height
     along each inward line. Returns ((M, 3) glue path, (M, 3) the mesh's face normals there).
     """
-    steps = np.linspace(0.0, 2.0 * margin, steps)
+    steps = np.linspace(0.0, 2.0 * margin, n_steps)
     xy = rim[:, None, :2] + steps[None, :, None] * inward_h[:, None, :2]
     z = top_z(xy[..., 0], xy[..., 1])
     # a vertical ray right on the rim (an edge of the mesh) can miss it or pass down the wall:
@@ -710,7 +710,7 @@ def load_sole(path: str | os.PathLike, *, rim=None, margin_mm: float = 0.0) -> S
             return np.where(hit, z, np.nan).reshape(x.shape)
 
         # 41 heights along 2 x margin: the same path within 0.01 mm as 161 (0.3 s less)
-        glue, glue_normal = _offset_on_surface(loop, inward_h, margin_mm, top_z, v, f, steps=41)
+        glue, glue_normal = _offset_on_surface(loop, inward_h, margin_mm, top_z, v, f, n_steps=41)
         glue_normal *= np.sign(glue_normal[:, 2:3] + 1e-12)
         glue_inward = _tangent_frame(inward_h, glue_normal)
     return Sole(v, f, loop, inward, normal, glue, glue_inward, glue_normal, float(margin_mm), None,

@@ -257,10 +257,9 @@ class World:
             InputError: the file is missing or a folder, or PyBullet cannot parse it.
         """
         from .io import check_readable
-
-        path = check_readable(path, "URDF file")
         from .quiet import to_log
 
+        path = check_readable(path, "URDF file")
         flags = pb.URDF_USE_INERTIA_FROM_FILE if inertia_from_file else 0
         try:  # PyBullet's b3Warning lines (no inertia, no axis...) go to the log, not stdout
             with to_log(logger):
