@@ -154,7 +154,8 @@ def _footprint_mm(settings) -> tuple[float, float]:
 
 def check_run(settings) -> None:
     """Estimate a cell cycle's work from its settings and refuse it above the limits, before any
-    stage runs: the scan's rays, the cycle's duration and samples, the glue's droplets.
+    stage runs: the scan's rays, the knots the glue path can give, the cycle's duration and
+    samples, the glue's droplets.
 
     The estimates are lower bounds (the glue path is taken as 90 % of the perimeter of the ellipse
     inside the footprint's box, run at the cruise speed), so a cycle is refused only when it would
@@ -171,6 +172,19 @@ def check_run(settings) -> None:
     s = settings
     length, width = _footprint_mm(s)
     check_scan(s.scanner, s.conveyor, length + 2 * s.scanner.margin_mm)
+    # the glue path is resampled every RimSettings.spacing_mm (0.5 mm); a sole's nearly convex
+    # outline is shorter than its box's perimeter (1309 points of 1468 for the default sole), and
+    # 1.5x that leaves room for a wavy one: more knots than this can never be taken
+    big_l, big_w = length, width
+    if s.random_sole:  # the largest SoleSpec.random can draw
+        from .sole import sole_length_mm
+
+        big_l, big_w = sole_length_mm(47), 0.36 * sole_length_mm(47) * 1.07
+    most = int(1.5 * 2 * (big_l + big_w) / 0.5)
+    if s.n_knots > most:
+        raise LimitError(f"{s.n_knots} knots asked for, but a {big_l:.0f} x {big_w:.0f} mm "
+                         f"part's glue path holds at most ~{most} points (one every 0.5 mm)",
+                         "n_knots", s.n_knots)
     a, b = length / 2, width / 2  # Ramanujan's ellipse perimeter
     path = 0.9 * math.pi * (3 * (a + b) - math.sqrt((3 * a + b) * (a + 3 * b)))
     cruise, name = ((s.speed_mm_s, "speed_mm_s") if s.timing == "constant-speed"

@@ -216,6 +216,31 @@ def test_signals_end_a_run_with_one_line_and_nothing_left(tmp_path, capsys, monk
     assert _names(tmp_path) == []
 
 
+@pytest.mark.parametrize("signum, status, said", [(signal.SIGTERM, 143, "terminated"),
+                                                  (signal.SIGINT, 130, "interrupted")])
+@pytest.mark.parametrize("argv", [["sole", "-o", "{d}/s"],
+                                  ["plan", "{d}/k.csv", "-o", "{d}/t.csv", "--closed", "paper"]])
+def test_signals_end_every_command_with_one_line_and_no_file(tmp_path, capsys, monkeypatch,
+                                                             argv, signum, status, said):
+    """The signal arrives as the first output is about to take its final name: the command ends
+    with one line and 143 / 130, and neither that file nor its temporary is left."""
+    _knots_csv(tmp_path / "k.csv", SQUARE)
+    before = _names(tmp_path)
+    real = os.replace
+
+    def interrupted(src, dst, *args, **kwargs):
+        if Path(dst).parent.is_relative_to(tmp_path):
+            os.kill(os.getpid(), signum)
+        return real(src, dst, *args, **kwargs)  # pragma: no cover
+
+    monkeypatch.setattr(os, "replace", interrupted)
+    argv = [a.format(d=tmp_path) for a in argv]
+    assert main(argv) == status
+    assert capsys.readouterr().err == f"solecell {argv[0]}: {said}\n"
+    assert [p for p in tmp_path.rglob("*") if p.is_file() and p.name != "k.csv"] == []
+    assert set(_names(tmp_path)) - set(before) <= {"s"}
+
+
 def test_stale_partial_runs_of_dead_processes_are_removed(tmp_path):
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True).stdout.strip()
@@ -383,6 +408,8 @@ def test_scan_grids_are_estimated_before_a_ray_is_cast(tmp_path, capsys):
     (["--a-max", "0.001", "--speed", "5"], "--a-max: the cycle would take at least"),
     (["--speed", "1"], "--speed: speed_mm_s must be in [5, 500], got 1"),
     (["--rate", "1e6"], "--rate: rate_hz must be in [10, 10000]"),
+    (["--n", "5000"], "--n: 5000 knots asked for, but a 290 x 104 mm part's glue path holds at "
+                      "most ~2366 points"),
 ])
 def test_a_run_too_large_is_refused_before_its_first_stage(tmp_path, capsys, monkeypatch, argv,
                                                            said):

@@ -101,6 +101,7 @@ def settings_from_args(args):
 
 
 def run(args) -> int:
+    import sys
     import time
     from pathlib import Path
 
@@ -125,7 +126,7 @@ def run(args) -> int:
 
             check_display()
         print(f"solecell run -> {out}")
-        res = run_cell(settings, out, gui=args.gui, progress=not args.no_progress,
+        res = run_cell(settings, out, gui=args.gui, progress=not args.no_progress and sys.stderr.isatty(),
                        force=args.force)
     except LimitError as exc:  # name the option behind the limit
         flag = option_for(exc.name, options())
