@@ -35,6 +35,7 @@ from .quality import BeadModel
 from .scanner import ScannerConfig
 from .sole import SoleSpec
 from .station import CellLayout
+from .tracking import MODES, TrackingSettings
 
 __all__ = ["RunSettings", "CellResult", "STAGES", "stage_sole", "stage_scan", "stage_knots",
            "stage_plan", "stage_ik", "stage_execute", "stage_bead", "simulate", "write_run",
@@ -71,10 +72,11 @@ class RunSettings:
         margin_mm: the glue path runs this far inside the rim, along the top surface.
         scanner, conveyor: the profiler and the belt.
         n_knots: knots taken from the scanned rim (the paper: 169, 85, 43).
-        knot_spacing: ``arc`` (equal arc length, this project's default) or ``scan-lines``
-            (equal belt travel: a profile scanner's raw rim points, one per scan line on each
-            side, sparse where the rim runs across the belt at heel and toe; the paper's knots
-            were such scanned points, and only uneven knots make beta matter).
+        knot_spacing: ``arc`` (equal arc length, this project's default), ``scan-lines``
+            (equal belt travel on the smoothed glue path: one per scan line on each side, sparse
+            where the rim runs across the belt at heel and toe) or ``subsample`` (the paper's:
+            every k-th of the scanner's own rim points, raw, moved onto the glue path; only
+            uneven knots make beta matter). See :mod:`cell.knots`.
         beta: knot-time exponent (0 uniform, 0.5 centripetal, 1 chordal).
         timing: ``uniform-scale`` (the paper), ``time-optimal`` or ``constant-speed``.
         closed: ``periodic`` (C1 loop, at rest at the seam) or ``paper`` (first knot repeated).
@@ -89,6 +91,9 @@ class RunSettings:
         bead: bead cross-section model.
         layout: the robot station (where the arm's base stands).
         robot: the arm: URDF, tool link and TCP offset, home, servo gains, joint limits.
+        mode: ``stop-and-go`` (the belt stops the sole at the station) or ``tracking`` (the arm
+            glues the sole on the running belt, :mod:`cell.tracking`).
+        tracking: the encoder, its latency and the tracking window (``tracking`` mode).
     """
 
     seed: int = 0
@@ -119,6 +124,8 @@ class RunSettings:
     bead: BeadModel = field(default_factory=BeadModel)
     layout: CellLayout = field(default_factory=CellLayout)
     robot: RobotProfile = field(default_factory=RobotProfile)
+    mode: str = "stop-and-go"
+    tracking: TrackingSettings = field(default_factory=TrackingSettings)
 
     def __post_init__(self):
         """Every setting is checked here, before any stage runs (a bad config costs nothing)."""
@@ -132,6 +139,7 @@ class RunSettings:
         check_choice(self.knot_spacing, "knot_spacing", KNOT_SPACINGS)
         check_choice(self.timing, "timing", TIMING_LAWS)
         check_choice(self.closed, "closed", CLOSED_LOOPS)
+        check_choice(self.mode, "mode", MODES)
         check_number(self.beta, "beta", low=0.0, high=1.0)
         for name in ("margin_mm", "standoff_mm"):
             check_number(getattr(self, name), name, low=0.0, high=100.0)
@@ -143,7 +151,8 @@ class RunSettings:
             check_number(getattr(self, name), name, low=-60.0, high=60.0)
         for name, cls in (("sole", SoleSpec), ("pose", SolePose), ("scanner", ScannerConfig),
                           ("conveyor", ConveyorConfig), ("glue", GlueConfig), ("bead", BeadModel),
-                          ("layout", CellLayout), ("robot", RobotProfile)):
+                          ("layout", CellLayout), ("robot", RobotProfile),
+                          ("tracking", TrackingSettings)):
             if not isinstance(getattr(self, name), cls):
                 raise InputError(f"{name} must be a {cls.__name__}, got "
                                  f"{type(getattr(self, name)).__name__}")
@@ -237,6 +246,8 @@ class CellResult:
         timings_s: wall time per stage in [s].
         out_dir: the run folder, None until written.
         files: {name: path} of what was written.
+        belt_motion: the belt while a ``tracking`` cycle ran (:class:`cell.tracking.BeltMotion`;
+            None in ``stop-and-go``).
     """
 
     settings: RunSettings
@@ -261,6 +272,7 @@ class CellResult:
     timings_s: dict
     out_dir: Path | None = None
     files: dict = field(default_factory=dict)
+    belt_motion: Any = None
 
 
 # -- the stages, in the order data flows ------------------------------------------------------
@@ -290,7 +302,7 @@ def stage_scan(world, settings: RunSettings, sole, pose: SolePose, rng: np.rando
 
 def stage_knots(settings: RunSettings, points_belt: np.ndarray, counts: tuple[int, ...]) -> dict:
     """Cloud -> rim -> glue path -> knots with frames: ``{n: Knots}`` for every count (belt frame)."""
-    from .knots import resample_knots
+    from .knots import resample_knots, scan_rim_points
     from .plausible import check_whole_sole
     from .rim import RimSettings, extract_rim, inset_rim
 
@@ -298,7 +310,10 @@ def stage_knots(settings: RunSettings, points_belt: np.ndarray, counts: tuple[in
     rim = extract_rim(points_belt, rim_s)
     check_whole_sole(rim.points, points_belt, rim.belt_plane is not None)
     loop = inset_rim(rim, points_belt, settings.margin_mm, rim_s)  # the glue path
-    return {n: resample_knots(loop, n, spacing=settings.knot_spacing) for n in dict.fromkeys(counts)}
+    raw = (scan_rim_points(rim, points_belt, loop=loop) if settings.knot_spacing == "subsample"
+           else None)  # the scanner's own rim points, for the paper's knots
+    return {n: resample_knots(loop, n, spacing=settings.knot_spacing, raw_points=raw)
+            for n in dict.fromkeys(counts)}
 
 
 def stage_plan(settings: RunSettings, knots_world: np.ndarray):
@@ -349,9 +364,13 @@ def stage_execute(world, settings: RunSettings, arm, joints, path_length_mm: flo
     from .execute import execute
 
     glue = dataclasses.replace(settings.glue, nominal_speed_mm_s=settings.speed_mm_s)
+    t = joints.t_s - joints.t_s[0]  # the commanded TCP speed, for flow synchronised with it
+    command = (t, np.linalg.norm(np.gradient(joints.tcp_mm, t, axis=0), axis=1)) if len(t) > 1 else None
     dispenser = Dispenser(world, glue, target_bodies=list(targets), rng=rng,
-                          duration_s=joints.duration, path_length_mm=path_length_mm)
+                          duration_s=joints.duration, path_length_mm=path_length_mm,
+                          command_speed=command)
     log = execute(world, arm, joints, on_step=dispenser.on_step, realtime=realtime)
+    dispenser.close_valve(log.tcp_mm[-1], log.tcp_rot[-1][:, 2])  # a late valve lays glue at rest
     return log, dispenser.finish()
 
 
@@ -372,9 +391,18 @@ def stage_bead(settings: RunSettings, sole, pose: SolePose, deposit, knots_belt:
         path = resample_loop(loop, int(np.ceil(loop_length(loop) / 0.5)))  # every ~0.5 mm
         normals = inward = None
         reference = "scanned knots (no ground truth for this mesh)"
+    # the seam: where the cycle starts and ends, knot 0
     report = measure_deposit(deposit, path, surface_normals=normals, inward=inward,
-                             model=settings.bead)
+                             model=settings.bead, seam_point_mm=pose.to_sole(knots_belt[:1])[0])
     return report, path, reference
+
+
+def plan_summary(traj) -> dict:
+    """The plan stage's figures: duration, length, peak speed, acceleration and jerk."""
+    return {"duration_s": traj.duration, "length_mm": traj.arc_length(),
+            "max_speed_mm_s": traj.max_speed(), "max_acceleration_mm_s2": traj.max_acceleration(),
+            "jerk_max_mm_s3": traj.max_jerk(),
+            "acceleration_step_max_mm_s2": traj.acceleration_steps().max_at_knots()}
 
 
 class _Stages:
@@ -441,8 +469,8 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
     if not isinstance(settings, RunSettings):
         raise InputError(f"settings must be RunSettings, got {type(settings).__name__}")
     check_run(settings)
-    rng_sole, rng_pose, rng_scan, rng_glue = (np.random.default_rng(s) for s in
-                                              np.random.SeedSequence(settings.seed).spawn(4))
+    rng_sole, rng_pose, rng_scan, rng_glue, rng_belt = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(settings.seed).spawn(5))
     stage = _Stages(progress)
     st: dict = {}
     try:
@@ -466,27 +494,48 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
             # belt -> world is a translation along x: the knots' frames stay as they are
             knots_world = dataclasses.replace(knots, positions=belt.belt_to_world(knots.positions))
             traj = stage_plan(settings, knots_world.positions)
-            st["plan"] = {"duration_s": traj.duration, "length_mm": traj.arc_length(),
-                          "max_speed_mm_s": traj.max_speed(),
-                          "max_acceleration_mm_s2": traj.max_acceleration()}
+            st["plan"] = plan_summary(traj)
         with stage("ik"):
-            arm, jt = stage_ik(world, settings, traj, knots_world, (body, belt.body))
+            motion = None
+            if settings.mode == "tracking":  # the plan composed with the belt's motion
+                from .tracking import check_not_retimed, plan_tracking
+
+                moving, motion, seeded = plan_tracking(settings, traj, belt.encoder_mm,
+                                                       rng=rng_belt)
+                arm, jt = stage_ik(world, seeded, moving, knots_world, (body, belt.body))
+                check_not_retimed(jt)
+                st["tracking"] = motion.summary()
+            else:
+                arm, jt = stage_ik(world, settings, traj, knots_world, (body, belt.body))
             st["ik"] = {"samples": len(jt.t_s),
                         "position_residual_max_mm": float(jt.position_residual_mm.max()),
                         "orientation_residual_max_deg": float(jt.orientation_residual_deg.max()),
                         "joint_velocity_ratio": jt.velocity_ratio,
                         "slowdown": jt.slowdown, "slowed": jt.slowed, "duration_s": jt.duration}
         with stage("execute"):
-            log, deposit = stage_execute(world, settings, arm, jt, traj.arc_length(), [body],
-                                         rng_glue, realtime=realtime)
+            if motion is not None:
+                from .tracking import execute_tracking
+
+                log, deposit = execute_tracking(world, settings, arm, jt, traj.arc_length(), belt,
+                                                motion, [body], rng_glue, realtime=realtime)
+            else:
+                log, deposit = stage_execute(world, settings, arm, jt, traj.arc_length(), [body],
+                                             rng_glue, realtime=realtime)
             st["execute"] = {k: v for k, v in log.summary().items() if k != "real_time_factor"}
             st["glue"] = {"emitted": deposit.emitted_count, "landed": deposit.landed_count,
-                          "missed_fraction": deposit.missed_fraction}
+                          "missed_fraction": deposit.missed_fraction,
+                          "preset": settings.glue.preset or "custom",
+                          "blob_volume_mm3": deposit.blob_volume_mm3,
+                          "underdosed_length_mm": deposit.underdosed_length_mm,
+                          "missing_volume_mm3": deposit.missing_volume_mm3}
         with stage("bead"):
             report, path_sole, reference = stage_bead(settings, sole, pose, deposit,
                                                       knots.positions)
             st["bead"] = {"reference": reference, **report.to_dict()}
             st["bead"].pop("model", None)
+            if motion is not None:  # a shift along the belt cancels in the signed mean offset
+                st["tracking"]["offset_abs_mean_mm"] = float(
+                    np.abs(report.offset_mm[report.covered]).mean())
     finally:
         stage.close()
     warnings = list(stage.warnings)
@@ -494,12 +543,19 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
         warnings.append(f"re-timed: the joints' velocity limits slowed the plan by "
                         f"{jt.slowdown:.3f}x (planned {traj.duration:.3f} s, executed "
                         f"{jt.duration:.3f} s)")
+    if deposit.underdosed_length_mm > 0:
+        g, short = settings.glue, deposit.missing_volume_mm3
+        warnings.append(f"pump saturated: speed-synchronised flow held at its cap "
+                        f"({g.max_flow_factor:g}x nominal, above "
+                        f"{g.max_flow_factor * settings.speed_mm_s:g} mm/s) over "
+                        f"{deposit.underdosed_length_mm:.1f} mm of the path: {short:.1f} mm³ of "
+                        f"glue short ({100 * short / (deposit.emitted_volume_mm3 + short):.1f} %)")
     for w in warnings:  # returned to the caller, who shows them (the CLI: one line each)
         logger.info(w)
     return CellResult(settings, sole, pose, scan, knots, knot_sets, traj, jt, log, deposit, report,
                       reference, path_sole, arm, body, np.stack([belt.belt_lo, belt.belt_hi]), st,
                       _headline(st), tuple(warnings),
-                      dict(stage.timings))
+                      dict(stage.timings), belt_motion=motion)
 
 
 # -- the run folder ---------------------------------------------------------------------------
@@ -507,7 +563,7 @@ FILE_FRAMES = {
     "settings": "-", "sole_mesh": "sole", "sole_rim": "sole", "sole_glue_path": "sole",
     "sole_json": "sole", "cloud": "belt", "cloud_settings": "belt", "knots": "belt",
     "trajectory": "world", "joints": "joint space", "tracking": "world", "droplets": "world",
-    "replay": "world",
+    "replay": "world", "video": "world",
     "bead": "sole (arc length along the reference glue path)", "summary": "-", "report": "-",
 }
 """The frame of every file of a run folder (``knots_<n>`` are in the belt frame too)."""
@@ -563,9 +619,13 @@ def write_run(res: CellResult, out_dir: str | os.PathLike, *, world=None, figure
             world.set_pose(res.arm.body, (0.0, 0.0, -5000.0))  # out of the camera's view
             enc = s.layout.station_x_mm - res.pose.x_mm
             world_path = res.pose.to_belt(res.bead_path_mm) + [enc, 0.0, 0.0]
+            drops = res.deposit.points_mm
+            if res.belt_motion is not None:  # a tracked sole rode on: back to the station
+                world.set_pose(res.sole_body, res.pose.translation_mm + [enc, 0.0, 0.0],
+                               res.pose.quaternion_xyzw)
+                drops = res.pose.to_belt(res.deposit.points_body_mm) + [enc, 0.0, 0.0]
             files["bead_top_png"] = render_bead_top_view(
-                world, res.sole_body, res.deposit.points_mm, out / "bead_top.png",
-                glue_path_mm=world_path)
+                world, res.sole_body, drops, out / "bead_top.png", glue_path_mm=world_path)
     frames = {k: FILE_FRAMES.get(k, "belt" if k.startswith("knots_") else "-") for k in files}
     doc = {"headline": res.summary, "warnings": list(res.warnings), "stages": res.stages,
            "files": {k: {"path": p.name, "frame": frames[k]} for k, p in files.items()}}
@@ -589,6 +649,10 @@ def replay_scene(res: CellResult):
     lo, hi = res.belt_box_mm
     stand = np.asarray(s.layout.stand_size_mm, dtype=float)
     width = res.bead.width_stats.get("mean", 3.0) if res.bead.coverage > 0 else 3.0
+    drops, moving = res.deposit.points_mm, {}
+    if res.belt_motion is not None:  # tracked: the sole and its glue ride the belt past the arm
+        drops = res.pose.to_belt(res.deposit.points_body_mm) + shift
+        moving = dict(belt_t_s=res.belt_motion.t_s, belt_x_mm=res.belt_motion.true_mm - shift[0])
     return ReplayScene(
         belt_centre_mm=(lo + hi) / 2, belt_size_mm=hi - lo,
         sole_vertices_mm=res.pose.to_belt(res.sole.vertices) + shift, sole_faces=res.sole.faces,
@@ -599,14 +663,14 @@ def replay_scene(res: CellResult):
         cloud_mm=res.scan.points_belt + shift, knots_mm=res.knots.positions + shift,
         box_centres_mm=np.asarray([s.layout.base_position_mm]) - [0.0, 0.0, stand[2] / 2],
         box_sizes_mm=stand[None], box_quats_xyzw=np.asarray([s.layout.base_orientation_xyzw]),
-        droplets_mm=res.deposit.points_mm, droplet_t_s=res.deposit.land_times_s,
-        droplet_radius_mm=float(width) / 2, title=f"SoleCell run (seed {s.seed})")
+        droplets_mm=drops, droplet_t_s=res.deposit.land_times_s,
+        droplet_radius_mm=float(width) / 2, title=f"SoleCell run (seed {s.seed})", **moving)
 
 
 def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = False,
              progress: bool = False, write_timings: bool = True, figures: bool = True,
              replay: bool = True, also_knots: tuple[int, ...] = (),
-             force: bool = False) -> CellResult:
+             force: bool = False, video: str | None = None) -> CellResult:
     """Run one cell cycle and write its run folder.
 
     The folder is built as a hidden sibling (``.NAME.partial-PID``) and renamed into place
@@ -628,6 +692,8 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
         also_knots: more knot counts to extract from the same scan (``knots_<n>.csv``).
         force: replace ``out_dir`` if it is a run folder (:func:`cell.runfolder.is_run_folder`;
             never any other folder); the old run stays whole until the new one is complete.
+        video: ``"mp4"`` or ``"gif"``: also render ``cycle.mp4`` / ``cycle.gif``
+            (:mod:`cell.video`, headless TinyRenderer).
 
     Returns:
         CellResult, with ``out_dir`` and ``files`` set.
@@ -648,6 +714,10 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
 
     if not isinstance(settings, RunSettings):
         raise InputError(f"settings must be RunSettings, got {type(settings).__name__}")
+    if video is not None:
+        from .video import check_video
+
+        check_video(video)  # before the cycle: a missing encoder costs nothing
     out = Path(out_dir)
     check_replaceable(out, force)
     check_run(settings)
@@ -665,8 +735,14 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
         with World(gui=gui) as world:
             res = simulate(settings, world, also_knots=also_knots, progress=progress,
                            realtime=gui)
+            if video is not None:  # before write_run moves the arm out of the camera's view
+                from .video import write_cycle_video
+
+                vid = write_cycle_video(world, res, tmp / f"cycle.{video}")
             files = write_run(res, tmp, world=world, figures=figures, replay=replay,
                               write_timings=write_timings)
+            if video is not None:
+                files["video"] = vid
         replace_folder(tmp, out, force=force)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -727,15 +803,27 @@ def _headline(st: dict) -> dict:
     h["cycle_time_s"] = st["ik"]["duration_s"]
     h["planned_cycle_time_s"] = st["plan"]["duration_s"]
     h["path_length_mm"] = st["plan"]["length_mm"]
+    h["jerk_max_mm_s3"] = st["plan"]["jerk_max_mm_s3"]
+    h["acceleration_step_max_mm_s2"] = st["plan"]["acceleration_step_max_mm_s2"]
     h["tracking_error_mean_mm"] = st["execute"]["error_mean_mm"]
     h["tracking_error_max_mm"] = st["execute"]["error_max_mm"]
     bead = st["bead"]
     h["bead_reference"] = bead["reference"]
     h["coverage"] = bead["coverage"]
     h["gaps_count"] = bead["gaps_count"]
-    h["width_mean_mm"] = bead["width_mm"]["mean"]
-    h["width_std_mm"] = bead["width_mm"]["std"]
-    h["width_max_deviation_mm"] = bead["width_mm"].get("max_deviation")
+    w = bead["width_mm"]  # away from the seam
+    h["width_mean_mm"] = w["mean"]
+    h["width_std_mm"] = w["std"]
+    h["width_p1_mm"] = w.get("p1")
+    h["width_p99_mm"] = w.get("p99")
+    h["width_max_deviation_mm"] = w.get("max_deviation")
+    h["width_range_mm"] = w.get("range")
+    h["width_max_deviation_all_mm"] = bead["width_all_bins_mm"].get("max_deviation")
+    seam = bead.get("seam") or {}
+    h["seam_excess_volume_mm3"] = seam.get("excess_volume_mm3")
+    h["seam_max_width_mm"] = seam.get("max_width_mm")
+    h["seam_extent_mm"] = seam.get("extent_mm")
+    h["underdosed_length_mm"] = bead["pump_saturation"]["underdosed_length_mm"]
     h["offset_mean_mm"] = bead["offset_mm"]["mean"]
     h["glue_missed_fraction"] = bead["glue_missed_fraction"]
     return h
@@ -750,7 +838,10 @@ def _write_report(out: Path, res: CellResult, frames: dict, files: dict, timings
         f"{sole}; {s.n_knots} knots ({s.knot_spacing} spacing); beta = {s.beta:g}; "
         f"timing {s.timing} ({s.closed}); "
         f"limits {s.v_max_mm_s:g} mm/s, {s.a_max_mm_s2:g} mm/s²; speed {s.speed_mm_s:g} mm/s; "
-        f"glue {s.glue.flow_mode}, {s.glue.flow_mm3_s:g} mm³/s; seed {s.seed}.", ""]
+        f"glue {s.glue.flow_mode}, {s.glue.flow_mm3_s:g} mm³/s, dispenser physics "
+        f"{s.glue.preset or 'custom'}; seed {s.seed}.", "",
+        "Bead widths are taken away from the seam (where the cycle starts and ends, "
+        f"+-{s.bead.seam_window_mm:g} mm); the seam has its own figures (`seam_*`).", ""]
     lines += [f"**Warning:** {w}" for w in res.warnings] + ([""] if res.warnings else [])
     lines += ["| headline | value |", "| --- | --- |"]
     for k, v in res.summary.items():
@@ -763,7 +854,8 @@ def _write_report(out: Path, res: CellResult, frames: dict, files: dict, timings
                   "browser (offline, one file)."]
     figs = [("Sole, scan and knots", "sole_knots_png", "knots"),
             ("Trajectory", "trajectory_png", "trajectory"),
-            ("Bead", "bead_top_png", "bead top view"), ("", "bead_profile_png", "width and offset")]
+            ("Bead", "bead_top_png", "bead top view"),
+            ("", "bead_profile_png", "width and offset along the path, the seam marked")]
     for title, key, alt in figs:
         if key in files:
             lines += ["", f"## {title}" if title else "", "", f"![{alt}]({files[key].name})"]

@@ -444,7 +444,9 @@ def test_wrong_json_types_anywhere_in_a_config_are_input_errors():
     base position, ``random_sole: "no"``, a string in ``bumps``)."""
     base = json.loads(json.dumps(RunSettings().to_dict(), default=list))
     for path, default in _leaves(base):
-        if default is None:  # a path or an optional array
+        if path[-1] == "window_mm":  # an optional (lo, hi)
+            wrong = [1.5, {}, "", [1.0], [2.0, 1.0], [[1.0, 2.0]]]
+        elif default is None:  # a path or an optional array
             wrong = [1.5, {}, [[1.0]]] if path[-1].endswith("rad") or "limit" in path[-1] \
                 else [1, [1, 2], {}, ""]
         elif isinstance(default, bool):
@@ -461,6 +463,9 @@ def test_wrong_json_types_anywhere_in_a_config_are_input_errors():
     for bad in ([1, 2], None, "x", 3):
         with pytest.raises(InputError):
             RunSettings.from_dict(_with(base, ("sole", "bumps"), [bad]))
+    for bad in ([1], [1, -2], None, "x", 3):  # a stop is a (start_s, dwell_s >= 0) pair
+        with pytest.raises(InputError):
+            RunSettings.from_dict(_with(base, ("conveyor", "stops"), [bad]))
 
 
 def test_a_partial_config_keeps_the_runs_own_defaults():

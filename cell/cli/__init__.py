@@ -32,7 +32,8 @@ __all__ = ["main", "build_parser", "Terminated"]
 logger = logging.getLogger(__name__)
 
 # Order in ``solecell --help``: the order data flows through the cell.
-_ORDER = ["sole", "scan", "knots", "plan", "paper", "robot", "run", "replay", "study", "dataset"]
+_ORDER = ["sole", "scan", "knots", "plan", "paper", "robot", "run", "line", "replay", "study",
+          "dataset"]
 
 
 class _Parser(argparse.ArgumentParser):

@@ -21,6 +21,7 @@ def options() -> dict:
     from ..knots import KNOT_SPACINGS
     from ..planner import TIMING_LAWS
     from ..sole import SIDES
+    from ..tracking import MODES
 
     return {
         "--size": ("sole.size_eu", "EU size 35..48 of the generated sole", {}),
@@ -36,8 +37,9 @@ def options() -> dict:
         "--noise": ("scanner.noise_mm", "scanner depth noise sigma [mm]",
                     dict(type=nonnegative_float, metavar="MM")),
         "--n": ("n_knots", "knots (the paper: 169, 85, 43)", dict(type=positive_int, metavar="KNOTS")),
-        "--knot-spacing": ("knot_spacing", "knots at equal arc length or equal belt travel (like raw "
-                           "scanner points)", dict(choices=KNOT_SPACINGS)),
+        "--knot-spacing": ("knot_spacing", "knots at equal arc length, at equal belt travel, or "
+                           "every k-th of the scanner's own rim points (the paper's)",
+                           dict(choices=KNOT_SPACINGS)),
         "--beta": ("beta", "knot-time exponent 0..1", dict(type=unit_float)),
         "--timing": ("timing", "timing law",
                      dict(choices=TIMING_LAWS)),
@@ -57,6 +59,15 @@ def options() -> dict:
         "--urdf": ("robot.urdf", "another arm URDF (with --tool-link); none = the built-in arm",
                    dict(metavar="PATH")),
         "--tool-link": ("robot.tool_link", "the URDF's TCP link", dict(metavar="NAME")),
+        "--mode": ("mode", "stop the belt at the station, or glue on the moving belt",
+                   dict(choices=MODES)),
+        "--belt-speed": ("conveyor.speed_mm_s", "belt speed [mm/s] (scan, and tracking)",
+                         dict(type=positive_float, metavar="MM_S")),
+        "--latency": ("tracking.latency_s", "encoder latency in tracking mode [s]",
+                      dict(type=nonnegative_float, metavar="S")),
+        "--feedforward": ("tracking.feedforward", "compensate the encoder's latency with its "
+                          "velocity (tracking mode)", {}),
+        "--belt-jitter": ("tracking.belt_jitter", "the belt's speed jitters while tracked", {}),
     }
 
 
@@ -72,7 +83,15 @@ def add_parser(sub) -> None:
     p.add_argument("--config", metavar="settings.json",
                    help="reproduce a run from its settings.json (options given as well override it)")
     add_setting_options(p, RunSettings(), options())
+    from ..dispenser import GLUE_PRESETS
+
+    p.add_argument("--dispenser", choices=list(GLUE_PRESETS), dest="glue_preset",
+                   help="dispensing physics: ideal (no valve delay, lag or blob) or realistic "
+                        "(the values of cell.dispenser.GLUE_PRESETS; default: the settings')")
     p.add_argument("--gui", action="store_true", help="watch in the PyBullet GUI (real time)")
+    p.add_argument("--video", nargs="?", const="mp4", choices=("mp4", "gif"), default=None,
+                   help="also render the cycle headless into cycle.mp4 (or cycle.gif); needs "
+                        "imageio (pip install 'solecell[video]')")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     again = p.add_mutually_exclusive_group()
     again.add_argument("--force", action="store_true",
@@ -91,6 +110,10 @@ def settings_from_args(args):
 
     opts = options()
     d = (RunSettings.from_json(args.config) if args.config else RunSettings()).to_dict()
+    if getattr(args, "glue_preset", None):
+        from ..dispenser import GLUE_PRESETS
+
+        d["glue"].update(GLUE_PRESETS[args.glue_preset])
     try:
         return RunSettings.from_dict(apply_setting_options(args, d, opts))
     except InputError as exc:  # name the option that carries the bad value
@@ -125,9 +148,14 @@ def run(args) -> int:
             from ..world import check_display
 
             check_display()
+        if args.video:
+            from ..video import check_video
+
+            check_video(args.video)
         print(f"solecell run -> {out}")
-        res = run_cell(settings, out, gui=args.gui, progress=not args.no_progress and sys.stderr.isatty(),
-                       force=args.force)
+        res = run_cell(settings, out, gui=args.gui,
+                       progress=not args.no_progress and sys.stderr.isatty(), force=args.force,
+                       video=args.video)
     except LimitError as exc:  # name the option behind the limit
         flag = option_for(exc.name, options())
         if flag:
