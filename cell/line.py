@@ -402,9 +402,14 @@ def run_line(settings: LineSettings, out_dir: str | os.PathLike, *, progress: bo
 
     from tqdm import tqdm
 
+    from .backends import _terminate
+
     if not isinstance(settings, LineSettings):
         raise InputError(f"settings must be LineSettings, got {type(settings).__name__}")
     out = Path(out_dir)
+    from .runfolder import clean_stale
+
+    clean_stale(out)  # what a line killed outright left beside out
     if out.exists() or out.is_symlink():
         raise OutputExistsError(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -416,7 +421,10 @@ def run_line(settings: LineSettings, out_dir: str | os.PathLike, *, progress: bo
     preps: list[dict] = []
     execs: list[Any] = []
     stops: list[tuple[float, float]] = []
-    pool = ProcessPoolExecutor(settings.workers, mp_context=get_context("spawn")) \
+    # the dataset's workers: Ctrl-C left to this process, a clean exit on SIGTERM (no "leaked
+    # semaphore" lines), gone with it if it is killed
+    pool = ProcessPoolExecutor(settings.workers, mp_context=get_context("spawn"),
+                               initializer=_line_worker, initargs=(os.getpid(),)) \
         if settings.workers > 1 else None
     bar = tqdm(total=2 * settings.parts, desc="line", unit="task", disable=not progress)
     try:
@@ -454,6 +462,8 @@ def run_line(settings: LineSettings, out_dir: str | os.PathLike, *, progress: bo
             raise OutputExistsError(out)
         tmp.rename(out)
     except BaseException:
+        if pool is not None:  # a worker still writing its part into tmp would bring tmp back
+            _terminate(pool)
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     finally:
@@ -461,6 +471,20 @@ def run_line(settings: LineSettings, out_dir: str | os.PathLike, *, progress: bo
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     return dataclasses.replace(res, out_dir=out, files={k: out / p.name for k, p in files.items()})
+
+
+def _line_worker(parent_pid: int) -> None:
+    """A line worker's set-up: the dataset's (:func:`cell.backends._worker_init`), and tqdm's
+    lock a thread lock, not a semaphore: a worker busy in a long C call when the line is
+    interrupted is killed after 5 s, and the semaphore it held was reported "leaked"."""
+    import threading
+
+    from tqdm import tqdm
+
+    from .backends import _worker_init
+
+    tqdm.set_lock(threading.RLock())
+    _worker_init(parent_pid)
 
 
 def _tag(exc: BaseException, k: int) -> None:

@@ -725,3 +725,28 @@ def test_a_real_run_interrupted_mid_stage_leaves_nothing(tmp_path, signum, statu
     said = "terminated" if signum == signal.SIGTERM else "interrupted"
     assert (proc.returncode, err) == (status, f"solecell run: {said}\n")
     assert _names(tmp_path) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum, status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_line_interrupted_while_its_worker_glues_leaves_nothing(tmp_path, signum, status):
+    """``solecell line`` glues part k in a worker process: interrupted, it used to remove its
+    partial folder while the worker went on writing into it (the folder came back), and the
+    killed worker's semaphores were reported as "leaked" on the terminal."""
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "cell.cli", "line", "--out", str(tmp_path / "L"),
+                             "--parts", "2", "--mode", "stop-and-go", "--no-progress"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    parts = tmp_path / f".L.partial-{proc.pid}" / "parts"
+    deadline = time.monotonic() + 120
+    while not any(parts.glob("*")) and time.monotonic() < deadline:  # a part is being written
+        time.sleep(0.1)
+    os.kill(proc.pid, signum)
+    _, err = proc.communicate(timeout=60)
+    said = "terminated" if signum == signal.SIGTERM else "interrupted"
+    assert (proc.returncode, err) == (status, f"solecell line: {said}\n")
+    time.sleep(2.0)  # a worker left running would write on
+    assert _names(tmp_path) == []
