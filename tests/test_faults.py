@@ -691,8 +691,8 @@ def test_commands_print_only_their_own_lines(tmp_path):
 
 @pytest.mark.slow
 def test_run_prints_only_its_own_lines_and_judges_a_mesh_by_its_geometry(tmp_path, sole_stl):
-    proc = _cli("run", "--mesh", str(sole_stl[0]), "--out", str(tmp_path / "r"), "--no-progress")
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    proc = _cli("run", "--mesh", str(sole_stl[0]), "--out", str(tmp_path / "r"))
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr  # no progress bar off a tty
     out = proc.stdout.splitlines()
     assert out[0] == f"solecell run -> {tmp_path / 'r'}" and out[-1].startswith("report: ")
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())

@@ -124,3 +124,11 @@ def name_option(exc: Exception, flags: dict) -> Exception:
     if flag and not str(exc).startswith(flag):
         exc.args = (f"{flag}: {exc}", *exc.args[1:])
     return exc
+
+
+def show_progress(args) -> bool:
+    """Whether to draw a progress bar: not with ``--no-progress``, and only on a terminal (a bar
+    redrawn into a log or a pipe is noise, not the command's output)."""
+    import sys
+
+    return not args.no_progress and sys.stderr.isatty()

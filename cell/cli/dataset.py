@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from ._common import nonnegative_int, positive_int
+from ._common import nonnegative_int, positive_int, show_progress
 
 
 def _param(text: str) -> tuple[str, object]:
@@ -69,7 +69,7 @@ def run(args) -> int:
     res = generate_dataset(args.n, args.out, seed=args.seed, backend=args.backend,
                            workers=args.workers, ray_address=args.ray_address,
                            sample_fn=args.sample_fn, sample_kwargs=dict(args.param),
-                           sample_format=args.sample_format, progress=not args.no_progress)
+                           sample_format=args.sample_format, progress=show_progress(args))
     remade = f", {res.remade} corrupt remade" if res.remade else ""
     print(f"{res.out_dir}: {res.done + res.skipped}/{res.n} samples complete "
           f"({res.done} made now, {res.skipped} found complete, {res.failed} failed{remade}) "

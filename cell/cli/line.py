@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from ._common import add_setting_options, apply_setting_options, nonnegative_float, positive_float
+from ._common import (
+    add_setting_options,
+    apply_setting_options,
+    nonnegative_float,
+    positive_float,
+    show_progress,
+)
 
 LINE_MODES = ("stop-and-go", "tracking", "both")
 
@@ -63,7 +69,7 @@ def run(args) -> int:
     for mode in modes:
         where = out / mode if args.mode == "both" else out
         print(f"solecell line ({mode}) -> {where}")
-        res = run_line(dataclasses.replace(base, mode=mode), where, progress=not args.no_progress)
+        res = run_line(dataclasses.replace(base, mode=mode), where, progress=show_progress(args))
         rows.append(res.summary)
     print()
     head = ("mode", "belt mm/s", "parts/h", "robot busy", "stops", "coverage", "|offset| mm",

@@ -9,6 +9,7 @@ from ._common import (
     option_for,
     positive_float,
     positive_int,
+    show_progress,
     unit_float,
 )
 
@@ -124,7 +125,6 @@ def settings_from_args(args):
 
 
 def run(args) -> int:
-    import sys
     import time
     from pathlib import Path
 
@@ -154,7 +154,7 @@ def run(args) -> int:
             check_video(args.video)
         print(f"solecell run -> {out}")
         res = run_cell(settings, out, gui=args.gui,
-                       progress=not args.no_progress and sys.stderr.isatty(), force=args.force,
+                       progress=show_progress(args), force=args.force,
                        video=args.video)
     except LimitError as exc:  # name the option behind the limit
         flag = option_for(exc.name, options())
