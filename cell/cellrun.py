@@ -6,8 +6,7 @@ its ``settings.json``). Frames: the scan is stitched in the belt frame (what a r
 knots are found in it, carried to the world frame at the robot station by the encoder, planned
 and executed there; the bead is measured in the sole frame against the true glue path.
 
-:func:`dataset_sample` is the sample function of :mod:`cell.dataset`: a random sole, pose and
-scanner noise from the sample's seed, knots at 169 / 85 / 43, a full cycle, and the manifest row.
+:mod:`cell.datasample` holds the dataset's sample (``dataset_sample`` here is its old name).
 """
 
 from __future__ import annotations
@@ -30,6 +29,7 @@ from .conveyor import ConveyorConfig, SolePose
 from .dispenser import GlueConfig
 from .errors import CellError, CellWarning, InputError
 from .io import atomic_path, write_json
+from .jointlimits import JointMotion
 from .profile import RobotProfile
 from .quality import BeadModel
 from .scanner import ScannerConfig
@@ -39,7 +39,7 @@ from .tracking import MODES, TrackingSettings
 
 __all__ = ["RunSettings", "CellResult", "STAGES", "stage_sole", "stage_scan", "stage_knots",
            "stage_plan", "stage_ik", "stage_execute", "stage_bead", "simulate", "write_run",
-           "run_cell", "dataset_sample", "FILE_FRAMES"]
+           "run_cell", "FILE_FRAMES"]
 
 logger = logging.getLogger(__name__)
 
@@ -94,6 +94,8 @@ class RunSettings:
         mode: ``stop-and-go`` (the belt stops the sole at the station) or ``tracking`` (the arm
             glues the sole on the running belt, :mod:`cell.tracking`).
         tracking: the encoder, its latency and the tracking window (``tracking`` mode).
+        joints: how the TCP path becomes joint motion: nozzle-frame smoothing, and what a plan
+            that breaks a joint limit gets (re-timed, or the run stops).
     """
 
     seed: int = 0
@@ -126,6 +128,7 @@ class RunSettings:
     robot: RobotProfile = field(default_factory=RobotProfile)
     mode: str = "stop-and-go"
     tracking: TrackingSettings = field(default_factory=TrackingSettings)
+    joints: JointMotion = field(default_factory=JointMotion)
 
     def __post_init__(self):
         """Every setting is checked here, before any stage runs (a bad config costs nothing)."""
@@ -152,7 +155,7 @@ class RunSettings:
         for name, cls in (("sole", SoleSpec), ("pose", SolePose), ("scanner", ScannerConfig),
                           ("conveyor", ConveyorConfig), ("glue", GlueConfig), ("bead", BeadModel),
                           ("layout", CellLayout), ("robot", RobotProfile),
-                          ("tracking", TrackingSettings)):
+                          ("tracking", TrackingSettings), ("joints", JointMotion)):
             if not isinstance(getattr(self, name), cls):
                 raise InputError(f"{name} must be a {cls.__name__}, got "
                                  f"{type(getattr(self, name)).__name__}")
@@ -230,8 +233,10 @@ class CellResult:
         scan: the stitched point cloud (belt frame).
         knots: the run's ``n_knots`` knots with frames (belt frame).
         knot_sets: {n: Knots} for every count extracted (the run's and ``also_knots``).
-        trajectory: the planned TCP trajectory through the knots (world frame).
-        joints: the joint trajectory that was executed (its ``t_s`` is the executed timing).
+        trajectory: the TCP trajectory through the knots (world frame): the plan, re-timed
+            within the joint limits if it broke one (``stages["plan"]`` has the plan's figures).
+        joints: the joint trajectory that was executed (its ``t_s`` is the executed timing),
+            with its exact joint velocities and accelerations.
         tracking: what the arm did at every physics step.
         deposit: where the glue went.
         bead: the bead measured against ``bead_path_mm``.
@@ -316,15 +321,16 @@ def stage_knots(settings: RunSettings, points_belt: np.ndarray, counts: tuple[in
             for n in dict.fromkeys(counts)}
 
 
-def stage_plan(settings: RunSettings, knots_world: np.ndarray):
-    """The TCP trajectory through the knots (world frame): a :class:`~cell.planner.Trajectory`."""
+def stage_plan(settings: RunSettings, knots_world: np.ndarray, joints=None):
+    """The TCP trajectory through the knots (world frame): a :class:`~cell.planner.Trajectory`;
+    with ``joints`` (a :class:`~cell.jointlimits.JointPath` on this path) within their limits."""
     from .limits import check_cycle
     from .planner import plan
 
     s = settings
     traj = plan(knots_world, beta=s.beta, v_max=s.v_max_mm_s, a_max=s.a_max_mm_s2, timing=s.timing,
                 closed=True if s.closed == "periodic" else "paper",
-                speed=s.speed_mm_s if s.timing == "constant-speed" else None)
+                speed=s.speed_mm_s if s.timing == "constant-speed" else None, joints=joints)
     cruise = "speed_mm_s" if s.timing == "constant-speed" else "v_max_mm_s"
     name = cruise if traj.arc_length() / getattr(s, cruise) >= traj.duration / 2 else "a_max_mm_s2"
     check_cycle(traj.duration, name, getattr(s, name))
@@ -332,28 +338,88 @@ def stage_plan(settings: RunSettings, knots_world: np.ndarray):
 
 
 def stage_ik(world, settings: RunSettings, traj, knots, obstacles: tuple[int, ...]):
-    """Nozzle frames along the trajectory, the arm on its station, IK at the controller rate:
-    ``(Arm, JointTrajectory)``. ``knots`` are the knots (frames) the trajectory passes, world
-    frame; the arm gets no contacts with ``obstacles`` (it is position-controlled)."""
-    from .arm import check_reach
-    from .ik import solve_ik
-    from .station import load_station
-    from .toolframes import offset_along_tool, tool_rotations
+    """The arm on its station and the joint motion along the trajectory:
+    ``(Arm, Trajectory, JointTrajectory, JointPeaks of the plan)``.
+
+    The nozzle frames are splined along the path (C2 in arc length, from the knots' smoothed
+    frames); IK is solved on the plan's phase-plane grid and the joints become a C2 function of
+    the path parameter (:func:`cell.jointlimits.solve_joint_path`). If the plan breaks a joint
+    velocity or acceleration limit, it is re-timed within every limit (the returned trajectory;
+    ``settings.joints.on_limit == "retime"``) or the run stops naming the joint and the sample
+    (``JointLimitError``). The joint trajectory is then sampled at the controller rate with its
+    exact velocities and accelerations. ``knots`` are the knots (frames) the trajectory passes,
+    world frame; the arm gets no contacts with ``obstacles`` (it is position-controlled).
+    """
+    from .errors import ReachError
+    from .jointlimits import MAX_RETIME, check_joint_limits, joint_peaks, sample_joints, solve_joint_path
+    from .planner import DEFAULT_GRID
+    from .timing import grid_breaks
+    from .toolframes import tcp_along
 
     s = settings
-    t = traj.times(s.rate_hz)
-    pos = traj.sample(t)[0]
-    tangents, normals = knots.tangents, knots.normals
-    if s.closed == "paper":  # the path returns to knot 0 as knot n
-        tangents, normals = np.vstack([tangents, tangents[:1]]), np.vstack([normals, normals[:1]])
-    rot = tool_rotations(normals, tangents, traj.knot_phase(t), tilt_deg=s.tilt_deg,
-                         lead_deg=s.lead_deg)
-    tcp = offset_along_tool(pos, rot, s.standoff_mm)
+    path = traj.spline
+    arm, frames = _arm_and_frames(world, s, traj, knots, obstacles)
+
+    def tcp(u):
+        return tcp_along(path, frames, u, s.standoff_mm)
+
+    grid = grid_breaks(path, DEFAULT_GRID)
+    joints = solve_joint_path(arm, grid, tcp,
+                              acceleration_limit=s.robot.joint_acceleration_limit_rad_s2)
+    peaks = joint_peaks(joints, traj.law)
+    planned = traj
+    if peaks.ratio > 1.0 + 1e-6:
+        if s.joints.on_limit == "stop":
+            check_joint_limits(joints, traj.law, s.rate_hz)  # raises, naming joint and sample
+        traj = stage_plan(s, knots.positions, joints=joints)
+        if traj.duration > MAX_RETIME * planned.duration:
+            j, kind = peaks.worst
+            raise ReachError(f"joint '{joints.joint_names[j]}' needs the plan "
+                             f"{traj.duration / planned.duration:.0f}x slower to hold its {kind} "
+                             "limit: the path passes a singularity or the IK changed branch",
+                             reason=f"joint {kind}")
+    jt = sample_joints(arm, joints, traj.law, traj.times(s.rate_hz), tcp,
+                       slowdown=traj.duration / planned.duration)
+    return arm, traj, jt, peaks
+
+
+def _arm_and_frames(world, s: RunSettings, traj, knots, obstacles):
+    """The arm on its station (no contacts with ``obstacles``: it is position-controlled) and the
+    nozzle frames along the plan's path, C2 in arc length from the knots' smoothed frames."""
+    from .arm import check_reach
+    from .station import load_station
+    from .toolframes import nozzle_frames, path_arc_length
+
+    ends = path_arc_length(traj.spline, traj.spline.params)  # knot i at params[i]; the last closes
+    frames = nozzle_frames(knots.normals, knots.tangents, ends[:len(knots.positions)],
+                           loop_mm=float(ends[-1]), tilt_deg=s.tilt_deg, lead_deg=s.lead_deg,
+                           smoothing_mm=s.joints.normal_smoothing_mm)
     arm = load_station(world, s.layout, s.robot.urdf or _default_urdf(), s.robot.tool_link,
                        home_rad=s.robot.home_rad)
     for other in obstacles:
         world.disable_collisions(arm.body, other)
     check_reach(arm, knots.positions, what="knot")
+    return arm, frames
+
+
+def stage_ik_tracking(world, settings: RunSettings, traj, moving, knots, obstacles):
+    """The joint motion of a tracked cycle: ``(Arm, JointTrajectory)``.
+
+    The TCP targets depend on time, not only on the path (the belt moves them), so the joints
+    cannot be a function of the path parameter: the nozzle frames are those of the plan's path
+    (C2 in arc length), the positions are ``moving`` (:class:`cell.tracking.BeltTrajectory`) at the
+    controller times, and the IK is solved sample by sample (:func:`cell.ik.solve_ik`, which says
+    when the joints' velocity limits would need a slower cycle: a tracked cycle cannot wait).
+    """
+    from .ik import solve_ik
+    from .toolframes import offset_along_tool, path_arc_length
+
+    s = settings
+    arm, frames = _arm_and_frames(world, s, traj, knots, obstacles)
+    t = moving.times(s.rate_hz)
+    u, _, _ = traj.law.param(np.clip(t - moving.motion.sync_s, 0.0, traj.duration))
+    rot = frames(path_arc_length(traj.spline, u))
+    tcp = offset_along_tool(moving.sample(t)[0], rot, s.standoff_mm)
     return arm, solve_ik(arm, tcp, rot, t_s=t)
 
 
@@ -502,16 +568,24 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
 
                 moving, motion, seeded = plan_tracking(settings, traj, belt.encoder_mm,
                                                        rng=rng_belt)
-                arm, jt = stage_ik(world, seeded, moving, knots_world, (body, belt.body))
+                arm, jt = stage_ik_tracking(world, seeded, traj, moving, knots_world,
+                                            (body, belt.body))
                 check_not_retimed(jt)
+                planned_peaks = None
                 st["tracking"] = motion.summary()
             else:
-                arm, jt = stage_ik(world, settings, traj, knots_world, (body, belt.body))
+                arm, traj, jt, planned_peaks = stage_ik(world, settings, traj, knots_world,
+                                                        (body, belt.body))
             st["ik"] = {"samples": len(jt.t_s),
                         "position_residual_max_mm": float(jt.position_residual_mm.max()),
                         "orientation_residual_max_deg": float(jt.orientation_residual_deg.max()),
                         "joint_velocity_ratio": jt.velocity_ratio,
-                        "slowdown": jt.slowdown, "slowed": jt.slowed, "duration_s": jt.duration}
+                        "slowdown": jt.slowdown, "slowed": jt.slowed, "duration_s": jt.duration,
+                        "joints": jt.motion_summary()}
+            if planned_peaks is not None:
+                st["ik"]["planned_joint_velocity_ratio"] = float(planned_peaks.velocity_ratio.max())
+                st["ik"]["planned_joint_acceleration_ratio"] = float(
+                    planned_peaks.acceleration_ratio.max())
         with stage("execute"):
             if motion is not None:
                 from .tracking import execute_tracking
@@ -539,10 +613,14 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
     finally:
         stage.close()
     warnings = list(stage.warnings)
-    if jt.slowed:
-        warnings.append(f"re-timed: the joints' velocity limits slowed the plan by "
-                        f"{jt.slowdown:.3f}x (planned {traj.duration:.3f} s, executed "
-                        f"{jt.duration:.3f} s)")
+    if jt.slowed and planned_peaks is not None:
+        j, kind = planned_peaks.worst
+        ratio = (planned_peaks.velocity_ratio if kind == "velocity"
+                 else planned_peaks.acceleration_ratio)[j]
+        warnings.append(f"re-timed: the plan broke the joint limits (joint '{jt.joint_names[j]}' "
+                        f"at {100 * ratio:.0f} % of its {kind} limit); re-timed within every "
+                        f"limit: {st['plan']['duration_s']:.3f} s -> {jt.duration:.3f} s "
+                        f"({jt.slowdown:.3f}x)")
     if deposit.underdosed_length_mm > 0:
         g, short = settings.glue, deposit.missing_volume_mm3
         warnings.append(f"pump saturated: speed-synchronised flow held at its cap "
@@ -562,8 +640,8 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
 FILE_FRAMES = {
     "settings": "-", "sole_mesh": "sole", "sole_rim": "sole", "sole_glue_path": "sole",
     "sole_json": "sole", "cloud": "belt", "cloud_settings": "belt", "knots": "belt",
-    "trajectory": "world", "joints": "joint space", "tracking": "world", "droplets": "world",
-    "replay": "world", "video": "world",
+    "trajectory": "world", "joints": "joint space", "joints_info": "world (robot base pose)",
+    "tracking": "world", "droplets": "world", "replay": "world", "video": "world",
     "bead": "sole (arc length along the reference glue path)", "summary": "-", "report": "-",
 }
 """The frame of every file of a run folder (``knots_<n>`` are in the belt frame too)."""
@@ -586,6 +664,7 @@ def write_run(res: CellResult, out_dir: str | os.PathLike, *, world=None, figure
     Returns:
         {name: path} of the files written.
     """
+    from .export import side_path
     from .planner import plot_trajectory
     from .quality import plot_bead_profile, render_bead_top_view
     from .replay import write_droplets_csv, write_replay
@@ -601,7 +680,8 @@ def write_run(res: CellResult, out_dir: str | os.PathLike, *, world=None, figure
         if n != s.n_knots:
             files[f"knots_{n}"] = k.to_csv(out / f"knots_{n}.csv")
     files["trajectory"] = res.trajectory.to_csv(out / "trajectory.csv", s.rate_hz)
-    files["joints"] = res.joints.to_csv(out / "joints.csv")
+    files["joints"] = _write_joints(out / "joints.csv", res)
+    files["joints_info"] = side_path(files["joints"])
     files["tracking"] = _write_tracking(out / "tracking.csv", res.tracking)
     files["bead"] = res.bead.to_json(out / "bead.json")
     files["droplets"] = write_droplets_csv(out / "droplets.csv", res.deposit.points_mm,
@@ -764,6 +844,21 @@ def _knot_error(knots_belt: np.ndarray, truth_belt: np.ndarray) -> dict:
     return {"error_mean_mm": float(d.mean()), "error_max_mm": float(d.max())}
 
 
+def _write_joints(path: Path, res: CellResult) -> Path:
+    """``joints.csv`` with the glue flow command per sample and its side ``joints.json``."""
+    from .export import controller_info, flow_command, robot_name, write_joints_csv
+
+    s, jt, arm = res.settings, res.joints, res.arm
+    speed = np.linalg.norm(np.gradient(jt.tcp_mm, jt.t_s, axis=0), axis=1)
+    flow = flow_command(dataclasses.replace(s.glue, nominal_speed_mm_s=s.speed_mm_s), speed)
+    info = controller_info(jt, robot=robot_name(arm.urdf), urdf=arm.urdf, tool_link=arm.tool_link,
+                           tcp_offset_mm=s.robot.tcp_offset_mm, tcp_rpy_deg=s.robot.tcp_rpy_deg,
+                           base_position_mm=arm.base_position_mm,
+                           base_orientation_xyzw=arm.base_orientation_xyzw, flow=True,
+                           extra={"source": "solecell run", "tcp_path": "trajectory.csv"})
+    return write_joints_csv(path, jt, flow_mm3_s=flow, info=info)
+
+
 def _write_tracking(path: Path, log) -> Path:
     from .io import write_csv
 
@@ -802,6 +897,10 @@ def _headline(st: dict) -> dict:
         h["knot_error_max_mm"] = st["knots"]["error_max_mm"]
     h["cycle_time_s"] = st["ik"]["duration_s"]
     h["planned_cycle_time_s"] = st["plan"]["duration_s"]
+    joints = st["ik"]["joints"]
+    h["joint_limit_ratio"] = max(joints["velocity_ratio"], joints.get("acceleration_ratio", 0.0))
+    h["joint_acceleration_max_rad_s2"] = max(joints["max_acceleration_rad_s2"].values())
+    h["joint_jerk_max_rad_s3"] = max(joints["max_jerk_rad_s3"].values())
     h["path_length_mm"] = st["plan"]["length_mm"]
     h["jerk_max_mm_s3"] = st["plan"]["jerk_max_mm_s3"]
     h["acceleration_step_max_mm_s2"] = st["plan"]["acceleration_step_max_mm_s2"]
@@ -846,6 +945,7 @@ def _write_report(out: Path, res: CellResult, frames: dict, files: dict, timings
     lines += ["| headline | value |", "| --- | --- |"]
     for k, v in res.summary.items():
         lines.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |")
+    lines += ["", "## Joints", "", _joint_table(res.stages["ik"]["joints"])]
     if timings:
         lines += ["", "| stage | wall time [s] |", "| --- | --- |"]
         lines += [f"| {k} | {v:.2f} |" for k, v in res.timings_s.items()]
@@ -868,23 +968,23 @@ def _write_report(out: Path, res: CellResult, frames: dict, files: dict, timings
     return out / "report.md"
 
 
-def dataset_sample(index: int, seed: int, work_dir: Path, *, n_knots: int = 85,
-                   knot_sets: tuple[int, ...] = (169, 85, 43)) -> dict:
-    """The dataset's sample: a random sole (size, side, shape), pose on the belt and scanner
-    noise from ``seed``, one full cycle with ``n_knots``, and knots at every count of
-    ``knot_sets``.
+def _joint_table(joints: dict) -> str:
+    """The report's table of peak joint velocity, acceleration and jerk against the limits."""
+    acc_lim = joints.get("acceleration_limit_rad_s2", {})
+    rows = ["| joint | max \\|q̇\\| [rad/s] | limit | max \\|q̈\\| [rad/s²] | limit | "
+            "max jerk [rad/s³] |", "| --- | --- | --- | --- | --- | --- |"]
+    for name, v in joints["max_velocity_rad_s"].items():
+        rows.append(f"| {name} | {v:.3g} | {joints['velocity_limit_rad_s'][name]:.3g} | "
+                    f"{joints['max_acceleration_rad_s2'][name]:.3g} | "
+                    f"{acc_lim.get(name, float('nan')):.3g} | {joints['max_jerk_rad_s3'][name]:.3g} |")
+    return "\n".join(rows)
 
-    Writes the run folder's files into ``work_dir`` (without timings: the files depend on the
-    seed only); returns the manifest fields (headline numbers, sole, pose, noise, timings).
-    """
-    rng = np.random.default_rng(seed)
-    noise = round(float(rng.uniform(0.02, 0.1)), 4)
-    # a 0.5 mm x 0.4 mm scan grid keeps a sample's cloud near 10 MB (the default grid: ~45 MB)
-    settings = RunSettings(seed=int(seed), random_sole=True, random_pose=True, n_knots=n_knots,
-                           scanner=ScannerConfig(noise_mm=noise, spacing_mm=0.5, rate_hz=250.0))
-    res = run_cell(settings, Path(work_dir) / "run", write_timings=False, replay=False,
-                   also_knots=tuple(n for n in knot_sets if n != n_knots))
-    spec = res.sole.spec
-    return {"size_eu": spec.size_eu if spec else None, "side": spec.side if spec else None,
-            "pose": dataclasses.asdict(res.pose), "noise_mm": noise, **res.summary,
-            "timings_s": res.timings_s}
+
+def __getattr__(name: str):
+    """``dataset_sample``: the name the dataset's sample function had, now
+    :func:`cell.datasample.cell_sample` (imported on first use: it needs this module)."""
+    if name == "dataset_sample":
+        from .datasample import cell_sample
+
+        return cell_sample
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

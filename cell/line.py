@@ -183,7 +183,7 @@ class _Job:
 def _prepare(job: _Job) -> dict:
     """Part k from its sole to its joint trajectory: scan through the belt's motion so far,
     perception, plan, schedule at the station, IK. Returns what execution needs."""
-    from .cellrun import _Stages, stage_ik, stage_knots, stage_plan, stage_sole
+    from .cellrun import _Stages, stage_ik, stage_ik_tracking, stage_knots, stage_plan, stage_sole
     from .conveyor import Conveyor, SolePose
     from .scanner import scan_body
     from .world import World
@@ -227,7 +227,7 @@ def _prepare(job: _Job) -> dict:
                 t_dec = belt_cfg.time_at(enc_st - 0.5 * belt_cfg.stop_loss_mm)
                 arrive = t_dec + belt_cfg.ramp_s
                 start = max(arrive, ready, arm_ready)
-                arm, jt = stage_ik(world, run, traj, knots_world, (body, belt.body))
+                arm, traj, jt, _ = stage_ik(world, run, traj, knots_world, (body, belt.body))
                 stop = (t_dec, start - arrive + jt.duration)
                 wait = (arrive, start)
             else:
@@ -237,7 +237,8 @@ def _prepare(job: _Job) -> dict:
                                                        arm_ready, job.k, ls.transit_s)
                 moving, motion, seeded = plan_tracking(run, traj, enc_st, rng=rng_belt,
                                                        start_encoder_mm=e_start)
-                arm, jt = stage_ik(world, seeded, moving, knots_world, (body, belt.body))
+                arm, jt = stage_ik_tracking(world, seeded, traj, moving, knots_world,
+                                            (body, belt.body))
                 check_not_retimed(jt)
     times = PartTimes((t_scan0, t_scan1), (t_scan1, ready), wait, (start, start + jt.duration),
                       stop)
@@ -348,7 +349,7 @@ def _execute(prep: dict, part_dir: str) -> dict:
               "knots": {"n": run.n_knots}, "scan": {"points_kept": int(len(prep["scan"].points_belt)),
                                                     "every": CLOUD_EVERY},
               "plan": plan_summary(traj),
-              "ik": {"duration_s": jt.duration},
+              "ik": {"duration_s": jt.duration, "joints": jt.motion_summary()},
               "execute": {k: v for k, v in log.summary().items() if k != "real_time_factor"},
               "bead": {"reference": reference, **report.to_dict()}}
         st["bead"].pop("model", None)

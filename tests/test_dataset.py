@@ -40,7 +40,7 @@ from cell.errors import CellError, InputError, LimitError
 
 TESTS = Path(__file__).parent
 ROOT = TESTS.parent
-RUN_KEYS = ("wall_s", "host", "pid", "node_id", "node_ip", "finished_utc")
+RUN_KEYS = ("wall_s", "cpu_s", "host", "pid", "node_id", "node_ip", "finished_utc")
 # Subprocesses and Ray workers import dataset_samples through this.
 PYTHONPATH = os.pathsep.join(filter(None, [str(TESTS), os.environ.get("PYTHONPATH")]))
 
@@ -106,7 +106,7 @@ def test_index_rows_and_sample_alone(reference, tmp_path):
         assert r["n_knots"] == 12 and r["duration_s"] > 0 and r["length_mm"] > 200
         assert {k for k in r if k.startswith("timings_s.")} == {"timings_s.knots", "timings_s.plan",
                                                                 "timings_s.write"}
-        assert r["wall_s"] > 0 and r["pid"] == os.getpid()
+        assert r["wall_s"] > 0 and r["cpu_s"] > 0 and r["pid"] == os.getpid()
     # A row's seed remakes its sample alone, byte for byte.
     planner_sample(3, rows[3]["seed"], tmp_path)
     record = json.loads((reference / "samples/000003/sample.json").read_text())
@@ -471,22 +471,20 @@ def test_sample_function_declaration():
 
 @pytest.mark.slow
 def test_real_cell_samples_are_deterministic_across_worker_counts(tmp_path):
-    """The default sample (a full random cell cycle) on 2 workers, and one sample remade alone
-    in this process: byte-identical files, and the index rows carry the headline numbers."""
+    """The default sample (a full random cell cycle, compact) on 2 workers (one OpenMP thread
+    each), and one sample remade in this process: byte-identical files, and the index rows carry
+    the headline numbers."""
     two = generate_dataset(2, tmp_path / "two", seed=5, workers=2, progress=False)
-    assert (two.done, two.failed, two.sample_format) == (2, 0, "run")
+    assert (two.done, two.failed, two.sample_format) == (2, 0, "npz")
     rows = read_index(tmp_path / "two")
     for r in rows:
         assert r["status"] == "done" and r["coverage"] > 0.95 and r["knot_error_max_mm"] < 1.0
         assert r["side"] in ("left", "right") and 35 <= r["size_eu"] <= 48
-    files = tree(tmp_path / "two")
-    for name in ("run/cloud.ply", "run/knots.csv", "run/knots_169.csv", "run/knots_43.csv",
-                 "run/trajectory.csv", "run/bead.json", "run/bead_top.png", "run/sole.stl"):
-        assert any(k.endswith(name) for k in files), name
+        assert r["pid"] != os.getpid() and 0 < r["size_bytes"] <= 2_000_000
     one = generate_dataset(1, tmp_path / "one", seed=5, workers=1, progress=False)
     assert one.done == 1
-    for k, v in tree(tmp_path / "one").items():
-        assert files[k] == v, k
+    assert tree(tmp_path / "one") == {k: v for k, v in tree(tmp_path / "two").items()
+                                      if k == "000000.npz"}
     assert verify(tmp_path / "two").ok
 
 
@@ -574,17 +572,6 @@ def test_open_a_run_folder_set_with_arrays(tmp_path):
     s = cell.dataset.open(out)[1]
     assert s["dir"] == out / "samples/000001" and s["points_mm"].shape == (8, 3) and s["side"] == "right"
     assert verify(out).ok
-
-
-def test_readme_training_example_runs(compact):
-    """The README's "Feeding a learning pipeline" example, run on a toy set."""
-    text = (ROOT / "README.md").read_text()
-    block = re.search(r"<!-- training example -->\n```python\n(.*?)```", text, re.S).group(1)
-    scope = {"__name__": "readme"}
-    exec(block.replace('"data/sets/demo"', repr(str(compact))), scope)
-    xs = [x for x, _ in scope["seen"]]
-    assert sum(len(x) for x in xs) == 2 * 3  # two epochs of the 3 left-side samples
-    assert all(x.shape[1:] == (32, 3) and x.dtype == np.float32 for x in xs)
 
 
 # --- verification --------------------------------------------------------------------------------

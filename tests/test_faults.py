@@ -371,10 +371,13 @@ def test_absurd_plans_warn_in_one_line_with_why():
                                          r"uniform-scale runs the whole path at the pace of its "
                                          r"hardest point"):
         plan(ellipse, v_max=1000, a_max=2000, closed="paper")
-    line = [[0, 0, 0], [155, 0, 0], [310, 0, 0]]  # a 620 mm loop out and back
-    with pytest.warns(CellWarning, match=r"the plan takes \d{4} s for a 631.1 mm path .* the "
-                                         r"knots turn back by 180 deg at knot 0"):
-        plan(line, v_max=1000, a_max=2000, timing="time-optimal", closed="periodic")
+    # a 620 mm loop out and back: 3974 s before the joint-limit law of issue 11 re-gridded the
+    # phase plane, 1.66 s now, and a plan that is not absurd does not warn
+    line = [[0, 0, 0], [155, 0, 0], [310, 0, 0]]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CellWarning)
+        traj = plan(line, v_max=1000, a_max=2000, timing="time-optimal", closed="periodic")
+    assert traj.duration < 2.0
 
 
 def test_a_soles_plans_do_not_warn(coarse_cloud):
@@ -680,13 +683,17 @@ def test_commands_print_only_their_own_lines(tmp_path):
              [r"43 knots, constant-speed, beta=1: duration .*"]),
             (["robot", str(tmp_path / "t.csv"), "--knots", str(tmp_path / "k.csv"), "-o",
               str(tmp_path / "j.csv")],
-             [r"IK \(dls\): .*", r"execution: .*", r"tracking error: .*", r"TCP speed: .*",
-              r"wrote .*j\.csv"])):
+             [r"TRAJ\.csv in the sole frame; IK at \d+ points along the path; .*",
+              r"re-timed within the joint limits: .*", r"joint +max \|qd\| rad/s .*",
+              r"\w+ +[\d.]+ +[\d.]+ +[\d.]+ +[\d.]+ +[\d.e+]+", r"execution: .*",
+              r"tracking error: .*", r"TCP speed: .*", r"wrote .*j\.csv.*"])):
         proc = _cli(*argv)
         assert proc.returncode == 0 and proc.stderr == "", (argv[0], proc.stderr)
-        out = proc.stdout.splitlines()
-        assert len(out) == len(lines) and all(re.fullmatch(p, o) for p, o in zip(lines, out, strict=True)), \
-            (argv[0], out)
+        out = proc.stdout.splitlines()  # every line one of the command's own, each kind seen
+        unknown = [o for o in out if not any(re.fullmatch(p, o) for p in lines)]
+        unseen = [p for p in lines if not any(re.fullmatch(p, o) for o in out)]
+        assert not unknown and set(unseen) <= {r"re-timed within the joint limits: .*"}, \
+            (argv[0], unknown, unseen)
 
 
 @pytest.mark.slow

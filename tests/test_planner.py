@@ -353,7 +353,7 @@ def test_jerk_is_the_derivative_of_acceleration_and_its_steps_are_exact(knots, b
     jerk = traj.jerk(mid)
     tol = 1e-5 * max(np.abs(jerk).max(), 1e-12) + 1e-6 * traj.max_jerk()
     assert np.abs(fd - jerk).max() <= tol + 1e-4 * np.abs(jerk).max()
-    # max_jerk bounds every sample between the steps (exact for uniform-scale, sampled 16 times
+    # max_jerk bounds every sample between the steps (exact for uniform-scale, sampled 48 times
     # per interval for the phase-plane laws)
     rel = 1e-9 if timing == "uniform-scale" else 1e-2
     assert np.linalg.norm(traj.jerk(dense_times(traj)), axis=1).max() <= traj.max_jerk() * (1 + rel)

@@ -19,6 +19,7 @@ def options() -> dict:
     choices from the modules' vocabularies, so each lives in one place."""
     from ..cellrun import CLOSED_LOOPS
     from ..dispenser import FLOW_MODES
+    from ..jointlimits import JOINT_LIMIT_ACTIONS
     from ..knots import KNOT_SPACINGS
     from ..planner import TIMING_LAWS
     from ..sole import SIDES
@@ -69,6 +70,11 @@ def options() -> dict:
         "--feedforward": ("tracking.feedforward", "compensate the encoder's latency with its "
                           "velocity (tracking mode)", {}),
         "--belt-jitter": ("tracking.belt_jitter", "the belt's speed jitters while tracked", {}),
+        "--joint-limits": ("joints.on_limit", "a plan breaking a joint limit is re-timed within "
+                           "every limit or the run stops", dict(choices=JOINT_LIMIT_ACTIONS)),
+        "--normal-smoothing": ("joints.normal_smoothing_mm", "sigma of the knot normals' "
+                               "smoothing along the loop [mm]",
+                               dict(type=nonnegative_float, metavar="MM")),
     }
 
 
