@@ -71,6 +71,10 @@ class ConveyorConfig:
     def __post_init__(self):
         check_number(self.speed_mm_s, "speed_mm_s", positive=True)
         check_number(self.accel_mm_s2, "accel_mm_s2", positive=True)
+        if not isinstance(self.stops, (list, tuple)) or not all(
+                isinstance(st, (list, tuple)) for st in self.stops):
+            raise InputError(f"stops must be a list of (start_s, dwell_s) pairs, got "
+                             f"{self.stops!r}")
         stops = tuple(tuple(float(check_number(v, "stops")) for v in st) for st in self.stops)
         end = -math.inf
         for i, st in enumerate(stops):
@@ -85,6 +89,12 @@ class ConveyorConfig:
         check_number(self.belt_length_mm, "belt_length_mm", positive=True)
         check_number(self.jitter_frac, "jitter_frac", low=0.0, high=0.5)
         check_number(self.jitter_tau_s, "jitter_tau_s", positive=True)
+        if self.urdf is not None:  # a path, found before any stage runs
+            if not isinstance(self.urdf, str) or not self.urdf:
+                raise InputError(f"conveyor.urdf must be a file path or none, got {self.urdf!r}")
+            from .io import check_readable
+
+            check_readable(self.urdf, "URDF file")
 
     @property
     def ramp_s(self) -> float:

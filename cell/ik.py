@@ -32,12 +32,13 @@ from .arm import Arm, check_reach
 from .checks import (
     check_array,
     check_choice,
+    check_increasing,
     check_int,
     check_number,
     check_points,
     check_rotations,
 )
-from .errors import InputError, ReachError
+from .errors import ReachError
 from .world import M_PER_MM, to_m
 
 __all__ = ["JointTrajectory", "solve_ik", "solve_points", "solve_near", "tcp_residuals",
@@ -446,9 +447,7 @@ def solve_ik(arm: Arm, positions_mm, rotations, *, t_s=None, q0=None, method: st
     p = check_points(positions_mm, "positions_mm")
     r = check_rotations(rotations, len(p))
     n = len(p)
-    t = np.arange(n) * 1e-3 if t_s is None else check_array(t_s, "t_s", (n,))
-    if n > 1 and not np.all(np.diff(t) > 0):
-        raise InputError(f"t_s must increase; sample {int(np.argmin(np.diff(t))) + 1} does not")
+    t = np.arange(n) * 1e-3 if t_s is None else check_increasing(check_array(t_s, "t_s", (n,)))
     check_choice(method, "method", ("dls", "pybullet"))
     check_number(velocity_margin, "velocity_margin", low=0.0, low_open=True, high=1.0)
     check_number(max_slowdown, "max_slowdown", low=1.0)

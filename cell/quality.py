@@ -291,6 +291,7 @@ def measure_bead(points_mm, volumes_mm3, glue_path_mm, *, surface_normals=None, 
     tangent = d_seg / d_len[:, None]
     mid = None if frames is None else 0.5 * (dense[:, 3:] + np.roll(dense[:, 3:], -1, axis=0))
     if inward is not None:
+        assert mid is not None  # inward comes from the frames
         w = mid - np.einsum("ij,ij->i", mid, tangent)[:, None] * tangent
         w = _unit_rows("inward", w)
     else:
