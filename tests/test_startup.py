@@ -81,3 +81,19 @@ def test_numba_waits_for_the_first_dispenser():
             "    body = w.load_urdf(URDF_PATH)\n"
             "    Dispenser(w, GlueConfig(), target_bodies=[body], rng=np.random.default_rng(0))")
     assert "numba" in _loaded_after(code)
+
+
+def test_help_lists_every_command_without_building_their_options():
+    # `solecell --help` names each command with its help line, from the modules' HELP, and
+    # builds no command's options (their settings modules are not imported)
+    code = ("import sys, cell.cli as c; p = c.build_parser(''); "
+            "print(sorted(m for m in sys.modules if m in ('cell.cellrun', 'cell.line', 'cell.studies')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}).stdout
+    assert out.strip() == "[]"
+    from cell.cli import build_parser
+
+    full, lazy = build_parser().format_help(), build_parser("").format_help()
+    assert full == lazy  # the same listing either way
+    run = build_parser("run")
+    assert "--max-tilt" in run._subparsers._group_actions[0].choices["run"].format_help()

@@ -20,9 +20,13 @@ def _param(text: str) -> tuple[str, object]:
         return key, value
 
 
+HELP = "generate a dataset of cell cycles (resumable; local or Ray), or verify one"
+"""The line ``solecell --help`` shows for ``dataset``."""
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser(
-        "dataset", help="generate a dataset of cell cycles (resumable; local or Ray), or verify one",
+        "dataset", help=HELP,
         description="Generate N samples into DIR: one compressed .npz per sample (or a run folder "
                     "with --sample-format run) and an index.parquet row per sample. Running the "
                     "same command again checks what is there, remakes corrupt samples, completes an "

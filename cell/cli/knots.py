@@ -6,11 +6,14 @@ from pathlib import Path
 
 from ._common import knot_count, nonnegative_float, positive_float, unit_float
 
+HELP = "find the rim in a point cloud and write N knots with tool frames (CSV)"
+"""The line ``solecell --help`` shows for ``knots``."""
+
 
 def add_parser(subparsers) -> None:
     """Register ``solecell knots``."""
     p = subparsers.add_parser(
-        "knots", help="find the rim in a point cloud and write N knots with tool frames (CSV)",
+        "knots", help=HELP,
         description="Find the sole's rim in a scanned point cloud (belt removed, outliers "
                     "removed, rim ordered counter-clockwise from the heel), move it inward by "
                     "--margin along the top surface, and write N knots at equal arc length with "

@@ -33,10 +33,14 @@ def options() -> dict:
     }
 
 
+HELP = "a stream of soles through scanner and station: parts/hour"
+"""The line ``solecell --help`` shows for ``line``."""
+
+
 def add_parser(sub) -> None:
     from ..line import LineSettings
 
-    p = sub.add_parser("line", help="a stream of soles through scanner and station: parts/hour",
+    p = sub.add_parser("line", help=HELP,
                        description="Send N soles down one belt: the scanner scans part k+1 while "
                                    "the robot glues part k, the belt stopping at the station "
                                    "(stop-and-go) or running on (tracking). Writes line.json, "

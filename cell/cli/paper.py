@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from ._common import positive_int
 
+HELP = "regenerate the paper's simulation results into a folder"
+"""The line ``solecell --help`` shows for ``paper``."""
+
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("paper", help="regenerate the paper's simulation results into a folder",
+    p = sub.add_parser("paper", help=HELP,
                        description="Plan the paper's Table 1 tasks for beta = 0, 0.5, 1, compare with "
                                    "the cubic spline, time both (Table 2), run Table 3's limit "
                                    "cases at beta = 0 and 1 with a verdict per statement of the "

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from ._common import name_option, positive_float, positive_int, unit_float
 
+HELP = "plan a Catmull-Rom trajectory through knots (CSV)"
+"""The line ``solecell --help`` shows for ``plan``."""
+
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("plan", help="plan a Catmull-Rom trajectory through knots (CSV)",
+    p = sub.add_parser("plan", help=HELP,
                        description="Plan the paper's Catmull-Rom task-space trajectory through the "
                                    "knots of KNOTS.csv (header x_mm,y_mm,z_mm) and write it at the "
                                    "controller rate.")

@@ -8,10 +8,13 @@ the arm moving along its joint trajectory and the glue landing (when the folder 
 
 from __future__ import annotations
 
+HELP = "a 3-D replay (one offline HTML file) of a run folder"
+"""The line ``solecell --help`` shows for ``replay``."""
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser(
-        "replay", help="a 3-D replay (one offline HTML file) of a run folder",
+        "replay", help=HELP,
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None)
     p.add_argument("run_dir", metavar="RUN_DIR", help="a finished run folder (solecell run)")
     p.add_argument("-o", "--out", metavar="replay.html", help="the page to write "

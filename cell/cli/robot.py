@@ -34,13 +34,16 @@ FRAMES = ("sole", "world")
 """Frames a file outside a run folder may be declared in (``--frame``)."""
 
 
+HELP = "joint trajectory (IK, joint limits) and PyBullet execution of a TCP trajectory on the station's arm"
+"""The line ``solecell --help`` shows for ``robot``."""
+
+
 def add_parser(subparsers) -> None:
     from ..export import EXPORT_FORMATS
     from ..jointlimits import JOINT_LIMIT_ACTIONS
 
     p = subparsers.add_parser(
-        "robot", help="joint trajectory (IK, joint limits) and PyBullet execution of a TCP "
-                      "trajectory on the station's arm",
+        "robot", help=HELP,
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None)
     p.add_argument("traj", metavar="TRAJ.csv", help="task-space TCP trajectory (mm)")
     p.add_argument("-o", "--out", required=True, metavar="JOINTS",

@@ -104,10 +104,14 @@ def options() -> dict:
     }
 
 
+HELP = "one full cell cycle into a run folder"
+"""The line ``solecell --help`` shows for ``run``."""
+
+
 def add_parser(sub) -> None:
     from ..cellrun import RunSettings
 
-    p = sub.add_parser("run", help="one full cell cycle into a run folder",
+    p = sub.add_parser("run", help=HELP,
                        description="Run the whole cell: a sole on the belt is scanned, its rim "
                                    "becomes knots, a trajectory is planned through them, the arm "
                                    "follows it dispensing glue, and the bead is measured. Writes "

@@ -55,10 +55,14 @@ def _defaults():
                            pose=SolePose())
 
 
+HELP = "scan a sole on the conveyor into a point cloud (PLY + JSON)"
+"""The line ``solecell --help`` shows for ``scan``."""
+
+
 def add_parser(subparsers) -> None:
     """Register ``solecell scan``."""
     p = subparsers.add_parser(
-        "scan", help="scan a sole on the conveyor into a point cloud (PLY + JSON)",
+        "scan", help=HELP,
         description="Scan a sole mesh (or a generated sole) with the simulated laser-line "
                     "profiler while the conveyor carries it. Writes the cloud (PLY, mm) and a "
                     "JSON of the scan settings and the sole's pose on the belt beside it.")

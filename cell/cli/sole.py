@@ -6,11 +6,14 @@ from pathlib import Path
 
 from ._common import nonnegative_float, positive_float
 
+HELP = "generate a sole: mesh, rim, glue path, PNG"
+"""The line ``solecell --help`` shows for ``sole``."""
+
 
 def add_parser(subparsers) -> None:
     """Register ``solecell sole``."""
     p = subparsers.add_parser(
-        "sole", help="generate a sole: mesh, rim, glue path, PNG",
+        "sole", help=HELP,
         description="Generate a parametric sole (watertight mesh in the sole frame, mm) with its "
                     "ground-truth rim and glue path. Writes OUT/sole.stl (or .ply), rim.csv, "
                     "glue_path.csv (x_mm,y_mm,z_mm + frames), sole.json and sole.png.")

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from ._common import knot_count, nonnegative_int, unit_float
 
+HELP = "the paper's experiments: knot counts, beta, limit cases"
+"""The line ``solecell --help`` shows for ``study``."""
+
 
 def add_parser(sub) -> None:
     from ..dispenser import GLUE_PRESETS
     from ..knots import KNOT_SPACINGS
     from ..studies import DEFAULT_SEEDS, DEFAULT_SIZES, STUDY_METHODS
 
-    p = sub.add_parser("study", help="the paper's experiments: knot counts, beta, limit cases",
+    p = sub.add_parser("study", help=HELP,
                        description="Run full cell cycles over several sole sizes and seeds, with "
                                    "the paper's method, this project's, or both side by side, and "
                                    "write a CSV + markdown table and figures into one new folder: "
