@@ -1,9 +1,10 @@
 """Joint motion on the default cycle per arm, and the joint-limit timing law against toppra.
 
-1. Per arm (the built-in arm; pybullet_data's kuka iiwa with tool link ``lbr_iiwa_link_7``;
-   ``xarm/xarm6_robot.urdf``): the default cycle's peak |q''| and jerk per joint with the nozzle
-   frames slerped knot to knot (before: IK at every 1 kHz sample, finite differences) and
-   splined (now: the joint path and its exact derivatives); and the cycle time with and
+1. Per arm (the built-in Indy7; pybullet_data's kuka iiwa, xarm6 and panda, with the profiles
+   of ``tests/robot_cases.py`` that the README shows): the default cycle's peak |q''| and jerk
+   per joint with the nozzle frames slerped knot to knot (before: IK at every 1 kHz sample,
+   finite differences) and splined (now: the joint path and its exact derivatives); and the
+   cycle time with and
    without joint limits, on the default cycle (constant speed 100 mm/s) and a fast one
    (time-optimal, 500 mm/s, 2000 mm/s^2).
 2. The joint-limit law against toppra 0.6 on the built-in arm's fast cycle: the same path (the
@@ -14,7 +15,7 @@
    solve time (CPU, best of interleaved repeats) of ours against toppra at the coarsest grid
    whose duration is within 1 % of its 16 k optimum, both measured here.
 
-Run: ``.venv/bin/python benchmarks/bench_joints.py [--arms builtin,kuka,xarm6] [--repeat 5]``
+Run: ``.venv/bin/python benchmarks/bench_joints.py [--arms indy7,kuka_iiwa,xarm6,panda] [--repeat 5]``
 """
 
 from __future__ import annotations
@@ -22,27 +23,20 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
-import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from cell.cellrun import RunSettings, stage_ik, stage_knots, stage_plan, stage_scan, stage_sole
 from cell.errors import CellError
-from cell.profile import RobotProfile
 from cell.world import World
 
-ARMS = {"builtin": RobotProfile()}
-try:
-    import pybullet_data
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from robot_cases import arm_profiles  # noqa: E402  (the README's profile of each arm)
 
-    _DATA = pybullet_data.getDataPath()
-    ARMS["kuka"] = RobotProfile(urdf=os.path.join(_DATA, "kuka_iiwa", "model.urdf"),
-                                tool_link="lbr_iiwa_link_7")
-    ARMS["xarm6"] = RobotProfile(urdf=os.path.join(_DATA, "xarm", "xarm6_robot.urdf"),
-                                 tool_link="link6")
-except ImportError:  # pragma: no cover
-    pass
+ARMS = arm_profiles()  # name -> (RobotProfile, CellLayout)
 
 FAST = dict(timing="time-optimal", v_max_mm_s=500.0, a_max_mm_s2=2000.0)
 
@@ -77,13 +71,14 @@ def peaks(jt):
             np.array(list(m["max_jerk_rad_s3"].values())))
 
 
-def per_arm(name, profile, knots):
+def per_arm(name, case, knots):
+    profile, layout = case
     for label, extra in (("default", {}), ("fast", FAST)):
-        s = RunSettings(robot=profile, **extra)
+        s = RunSettings(robot=profile, layout=layout, **extra)
         traj = stage_plan(s, knots.positions)
         try:
             with World() as world:
-                arm, timed, jt, _ = stage_ik(world, s, traj, knots, ())
+                arm, timed, jt, *_ = stage_ik(world, s, traj, knots, ())
                 before = slerped(s, traj, knots, arm) if label == "default" else None
         except CellError as exc:
             print(f"{name:8s} {label:8s} failed: {exc}")
@@ -133,7 +128,8 @@ def versus_toppra(knots, repeat):
     sp = free.spline
     ends = path_arc_length(sp, sp.params)
     frames = nozzle_frames(knots.normals, knots.tangents, ends[:-1], loop_mm=float(ends[-1]),
-                           smoothing_mm=s.joints.normal_smoothing_mm)
+                           smoothing_mm=s.joints.normal_smoothing_mm,
+                           max_tilt_deg=s.joints.max_tilt_deg)
     ours_grids = (500, 1000, DEFAULT_GRID)
     with World() as world:  # the joint path on each grid ours is tried on; toppra gets the finest
         arm = load_station(world, s.layout)
