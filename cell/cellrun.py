@@ -34,7 +34,7 @@ from .quality import BeadModel
 from .scanner import ScannerConfig
 from .sole import SoleSpec
 from .station import CellLayout
-from .tracking import MODES, TrackingSettings
+from .tracking import MODES, TrackingSettings, tilt_warning
 
 __all__ = ["RunSettings", "CellResult", "STAGES", "stage_sole", "stage_scan", "stage_knots",
            "stage_plan", "stage_ik", "stage_execute", "stage_bead", "simulate", "write_run",
@@ -443,11 +443,11 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
             if settings.mode == "tracking":  # the plan composed with the belt's motion
                 from .tracking import check_not_retimed, plan_tracking
 
-                moving, motion, seeded = plan_tracking(settings, traj, belt.encoder_mm,
-                                                       rng=rng_belt)
-                arm, jt = stage_ik(world, seeded, moving, knots_world, (body, belt.body))
+                cyc = plan_tracking(settings, traj, belt.encoder_mm, knots_world, rng=rng_belt)
+                arm, jt = stage_ik(world, cyc.settings, cyc.trajectory, cyc.knots,
+                                   (body, belt.body))
                 check_not_retimed(jt)
-                st["tracking"] = motion.summary()
+                motion, st["tracking"] = cyc.motion, cyc.summary()
             else:
                 arm, jt = stage_ik(world, settings, traj, knots_world, (body, belt.body))
             st["ik"] = {"samples": len(jt.t_s),
@@ -482,6 +482,8 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
         warnings.append(f"re-timed: the joints' velocity limits slowed the plan by "
                         f"{jt.slowdown:.3f}x (planned {traj.duration:.3f} s, executed "
                         f"{jt.duration:.3f} s)")
+    if motion is not None and st["tracking"]["tilt_limited_knots"]:
+        warnings.append(tilt_warning(st["tracking"]))
     for w in warnings:
         logger.warning(w)
     return CellResult(settings, sole, pose, scan, knots, knot_sets, traj, jt, log, deposit, report,

@@ -39,7 +39,7 @@ import numpy as np
 from .cellrun import RunSettings
 from .checks import check_choice, check_int, check_number
 from .errors import InputError, LimitError, OutputExistsError
-from .tracking import MODES
+from .tracking import MODES, tilt_warning
 
 __all__ = ["LineSettings", "PartTimes", "LineResult", "run_line", "MESH_SUFFIXES"]
 
@@ -75,7 +75,11 @@ class LineSettings:
 
     parts: int = 5
     seed: int = 0
-    gap_mm: float = 500.0
+    # tracking keeps up only if the belt brings a part no faster than the arm glues one: at
+    # 100 mm/s a sole of length L [mm] needs ~2.3 L / 100 + 1.2 s (path, lead-in, transit) and
+    # comes (L + gap) / 100 s after the last; 500 mm fails for the largest soles (EU 46: a part
+    # fell 27 mm out of the window at seed 0), 600 mm leaves room up to EU 48
+    gap_mm: float = 600.0
     mode: str = "stop-and-go"
     meshes: str | None = None
     transit_s: float = 1.0
@@ -221,7 +225,7 @@ def _prepare(job: _Job) -> dict:
         plan_s = ls.plan_s if ls.plan_s is not None else stage.timings["knots"] + stage.timings["plan"]
         ready = t_scan1 + plan_s
         arm_ready = job.robot_free_s + (ls.transit_s if job.k > 0 else 0.0)
-        v, motion, stop = run.conveyor.speed_mm_s, None, None
+        v, motion, stop, tracked = run.conveyor.speed_mm_s, None, None, None
         with stage("ik"):
             if run.mode == "stop-and-go":
                 t_dec = belt_cfg.time_at(enc_st - 0.5 * belt_cfg.stop_loss_mm)
@@ -234,11 +238,13 @@ def _prepare(job: _Job) -> dict:
                 from .tracking import check_not_retimed, plan_tracking
 
                 start, e_start, wait = _tracking_start(run, traj, enc_st, belt_cfg, ready,
-                                                       arm_ready, job.k, ls.transit_s)
-                moving, motion, seeded = plan_tracking(run, traj, enc_st, rng=rng_belt,
-                                                       start_encoder_mm=e_start)
-                arm, jt = stage_ik(world, seeded, moving, knots_world, (body, belt.body))
+                                                       arm_ready, ls.transit_s)
+                cyc = plan_tracking(run, traj, enc_st, knots_world, rng=rng_belt,
+                                    start_encoder_mm=e_start)
+                arm, jt = stage_ik(world, cyc.settings, cyc.trajectory, cyc.knots,
+                                   (body, belt.body))
                 check_not_retimed(jt)
+                motion, tracked = cyc.motion, cyc.summary()
     times = PartTimes((t_scan0, t_scan1), (t_scan1, ready), wait, (start, start + jt.duration),
                       stop)
     keep = slice(None, None, CLOUD_EVERY)
@@ -246,8 +252,8 @@ def _prepare(job: _Job) -> dict:
                                 points_sole=scan.points_sole[keep], profile=scan.profile[keep],
                                 on_sole=scan.on_sole[keep])
     return {"k": job.k, "run": run, "sole": sole, "pose": pose, "scan": small, "knots": knots,
-            "traj": traj, "joints": jt, "motion": motion, "times": times, "back_mm": back_mm,
-            "speed": v, "timings": dict(stage.timings), "plan_s": plan_s,
+            "traj": traj, "joints": jt, "motion": motion, "tracking": tracked, "times": times,
+            "back_mm": back_mm, "speed": v, "timings": dict(stage.timings), "plan_s": plan_s,
             "wall_s": time.perf_counter() - wall0}
 
 
@@ -269,22 +275,13 @@ def _encoder_gated(scan):
                                on_sole=scan.on_sole[pts])
 
 
-def _tracking_start(run, traj, enc_st, belt_cfg, ready, arm_ready, k, transit_s):
+def _tracking_start(run, traj, enc_st, belt_cfg, ready, arm_ready, transit_s):
     """When part k's tracked cycle starts: as soon as its sole is far enough into the window,
     its plan is ready and the arm is free; (start_s, encoder then, wait (from, to))."""
-    from .tracking import _lead_in_times, path_span_mm, probe_window, schedule
+    from .tracking import path_span_mm, schedule, sweep
 
-    tr, v = run.tracking, run.conveyor.speed_mm_s
-    t_plan = traj.times(run.rate_hz)
-    pos = traj.sample(t_plan)[0]
-    window = tr.window_mm
-    if window is None:
-        ys = np.linspace(pos[:, 1].min(), pos[:, 1].max(), 5)
-        lo, hi = probe_window(run, ys, float(pos[:, 2].mean() + run.standoff_mm),
-                              run.layout.station_x_mm)
-        window = (lo + tr.window_margin_mm, hi - tr.window_margin_mm)
-    t = _lead_in_times(t_plan, tr.sync_s, run.rate_hz)
-    path_x = np.concatenate([np.full(len(t) - len(t_plan), pos[0, 0]), pos[:, 0]]) - enc_st
+    v = run.conveyor.speed_mm_s
+    t, path_x, window = sweep(run, traj, enc_st)
     a, b = path_span_mm(path_x, t, v)
     # on time, a part starts with its sweep centred on the station (as a single tracked cycle:
     # at the window's edges the arm is near its singular postures); late, as late as the window
@@ -295,7 +292,7 @@ def _tracking_start(run, traj, enc_st, belt_cfg, ready, arm_ready, k, transit_s)
     if start > t_hi + 1e-9:
         short = (start - t_hi) * v
         need = (t[-1] + transit_s) * v  # the belt's travel per part must cover the arm's time
-        raise LimitError(f"part {k} leaves the tracking window {short:.0f} mm before the arm "
+        raise LimitError(f"the sole leaves the tracking window {short:.0f} mm before the arm "
                          f"can start on it: the arm needs {t[-1] + transit_s:.1f} s a part "
                          f"(cycle and transit), {need:.0f} mm of belt at {v:g} mm/s from one "
                          f"sole's toe to the next; widen the gap or run the belt slower",
@@ -352,17 +349,24 @@ def _execute(prep: dict, part_dir: str) -> dict:
               "bead": {"reference": reference, **report.to_dict()}}
         st["bead"].pop("model", None)
         offset_abs = float(np.abs(report.offset_mm[report.covered]).mean()) if report.covered.any() else 0.0
+        warnings = []
+        if jt.slowed:
+            warnings.append(f"re-timed: the joints' velocity limits slowed the plan by "
+                            f"{jt.slowdown:.3f}x")
         if motion is not None:
-            st["tracking"] = {**motion.summary(), "offset_abs_mean_mm": offset_abs}
+            st["tracking"] = {**prep["tracking"], "offset_abs_mean_mm": offset_abs}
+            if st["tracking"]["tilt_limited_knots"]:
+                warnings.append(tilt_warning(st["tracking"]))
         res = CellResult(run, sole, pose, prep["scan"], prep["knots"], {run.n_knots: prep["knots"]},
                          traj, jt, log, deposit, report, reference, path_sole, arm, body,
-                         np.stack([belt.belt_lo, belt.belt_hi]), st, _headline(st), (),
+                         np.stack([belt.belt_lo, belt.belt_hi]), st, _headline(st), tuple(warnings),
                          {**prep["timings"], **stage.timings}, belt_motion=motion)
         out = Path(part_dir)
         out.mkdir(parents=True)
         write_run(res, out, world=world)
     return {"k": prep["k"], "summary": {**res.summary, "offset_abs_mean_mm": offset_abs},
-            "timings": res.timings_s, "wall_s": time.perf_counter() - wall0}
+            "warnings": list(warnings), "timings": res.timings_s,
+            "wall_s": time.perf_counter() - wall0}
 
 
 def _default_urdf():
@@ -483,7 +487,8 @@ def _result(settings: LineSettings, preps, results, stops, wall_s: float) -> Lin
                       "pose": dataclasses.asdict(p["pose"]),
                       "scan_s": list(t.scan), "plan_s": list(t.plan), "wait_s": list(t.wait),
                       "glue_s": list(t.glue), "stop": list(t.stop) if t.stop else None,
-                      "folder": f"parts/part-{p['k']:02d}", **r["summary"]})
+                      "folder": f"parts/part-{p['k']:02d}", **r["summary"],
+                      "slowdown": p["joints"].slowdown, "warnings": r["warnings"]})
     glue = np.array([t.glue for t in times])
     n = len(times)
     # steady state: parts leave the station one cycle apart; one part: its own cycle

@@ -41,7 +41,8 @@ if TYPE_CHECKING:
     from .conveyor import Conveyor, ConveyorConfig
 
 __all__ = ["MODES", "TrackingSettings", "EncoderModel", "BeltMotion", "BeltTrajectory",
-           "path_span_mm", "schedule", "max_belt_speed", "probe_window", "plan_tracking",
+           "path_span_mm", "schedule", "max_belt_speed", "probe_window", "start_posture",
+           "limit_tilt", "sweep", "TrackedCycle", "tilt_warning", "plan_tracking",
            "check_not_retimed", "execute_tracking"]
 
 logger = logging.getLogger(__name__)
@@ -71,6 +72,8 @@ class TrackingSettings:
             probed from the arm's IK (:func:`probe_window`).
         window_margin_mm: the probed window is narrowed by this much at each end, in [mm]
             (the path's own tilts and lateral spread).
+        max_tilt_deg: the nozzle leans at most this far from vertical across the path, in
+            [deg] (:func:`limit_tilt`): a tracked cycle cannot be slowed down for its joints.
     """
 
     latency_s: float = 0.010
@@ -83,6 +86,12 @@ class TrackingSettings:
     sync_s: float = 0.2
     window_mm: tuple[float, float] | None = None
     window_margin_mm: float = 20.0
+    # A cupped sole puts its glue path on the lip's inner slope, 25-45 deg off vertical; a nozzle
+    # normal to it swings its axis by twice that around heel and toe, so the wrist needs 1.2-2.2x
+    # its velocity limits at the station and 1.7-5.0x on the belt at 100 mm/s (the sole drifts
+    # toward the wrist's singularity downstream). At 15 deg the same parts need 0.55-0.78x on the
+    # belt; flat soles (at most 13 deg) are not touched (measured on the line's seeds 0 and 3).
+    max_tilt_deg: float = 15.0
 
     def __post_init__(self):
         check_number(self.latency_s, "tracking.latency_s", low=0.0, high=1.0)
@@ -93,6 +102,7 @@ class TrackingSettings:
         check_number(self.velocity_window_s, "tracking.velocity_window_s", positive=True, high=1.0)
         check_number(self.sync_s, "tracking.sync_s", low=0.0, high=5.0)
         check_number(self.window_margin_mm, "tracking.window_margin_mm", low=0.0, high=500.0)
+        check_number(self.max_tilt_deg, "tracking.max_tilt_deg", low=0.0, high=90.0)
         for name in ("feedforward", "belt_jitter"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"tracking.{name} must be True or False, got "
@@ -401,9 +411,101 @@ def _belt_truth(conveyor: ConveyorConfig, t_s, jitter: bool, rng: np.random.Gene
     return cfg.travel_mm(t - t[0], rng=rng if jitter else None)
 
 
-def plan_tracking(settings, traj, ref_mm: float, *, rng: np.random.Generator,
-                  window_mm=None, start_encoder_mm: float | None = None
-                  ) -> tuple[BeltTrajectory, BeltMotion, Any]:
+def limit_tilt(knots, max_deg: float):
+    """Knots whose normals lean at most ``max_deg`` across the path from vertical (+z).
+
+    Each normal turns about its knot's tangent (it stays orthogonal to it), so the lean *along*
+    the path, its slope, is kept; the nozzle, normal to the knots, then swings at most
+    ``2 * max_deg`` around heel and toe.
+
+    Args:
+        knots: :class:`cell.knots.Knots` (any frame whose +z is up).
+        max_deg: the largest lean across the path in [deg].
+
+    Returns:
+        (the knots, how many of them were turned).
+    """
+    t, n = knots.tangents, knots.normals
+    up = np.array([0.0, 0.0, 1.0]) - t[:, 2:3] * t  # vertical, made orthogonal to the tangent
+    up /= np.linalg.norm(up, axis=1, keepdims=True)  # a sole's path never runs vertically
+    side = np.cross(t, up)
+    lean = np.arctan2(np.einsum("ij,ij->i", n, side), np.einsum("ij,ij->i", n, up))
+    cap = math.radians(check_number(max_deg, "max_deg", low=0.0, high=90.0))
+    turned = np.abs(lean) > cap + 1e-9
+    if not turned.any():
+        return knots, 0
+    a = np.clip(lean, -cap, cap)[:, None]
+    normals = np.where(turned[:, None], np.cos(a) * up + np.sin(a) * side, n)
+    return dataclasses.replace(knots, normals=normals), int(turned.sum())
+
+
+def sweep(settings, traj, ref_mm: float, window_mm=None
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What a tracked cycle must fit into the window: its control times, where its path runs
+    along the belt at them, and the window.
+
+    Args:
+        settings: the run's settings (``tracking``, ``rate_hz``, ``standoff_mm``, ``layout``,
+            ``robot``).
+        traj: the plan, in the belt frame shifted by ``ref_mm`` (the station's frame).
+        ref_mm: the encoder reading at which the plan's frame is the world frame, mm.
+        window_mm: (lo, hi) world x in [mm]; default ``settings.tracking.window_mm`` or probed
+            (:func:`probe_window`, narrowed by ``window_margin_mm``).
+
+    Returns:
+        ((K,) times in [s] from the start, the lead-in's first; (K,) the path's x in the belt
+        frame at them, mm; (2,) the window, world x in [mm]).
+    """
+    s, tr = settings, settings.tracking
+    t_plan = traj.times(s.rate_hz)
+    pos = traj.sample(t_plan)[0]
+    if window_mm is None:
+        window_mm = tr.window_mm
+    if window_mm is None:
+        ys = np.linspace(pos[:, 1].min(), pos[:, 1].max(), 5)  # reach is not monotone in y
+        lo, hi = probe_window(s, ys, float(pos[:, 2].mean() + s.standoff_mm),
+                              s.layout.station_x_mm)
+        window_mm = (lo + tr.window_margin_mm, hi - tr.window_margin_mm)
+    t = _lead_in_times(t_plan, tr.sync_s, s.rate_hz)
+    path_x = np.concatenate([np.full(len(t) - len(t_plan), pos[0, 0]), pos[:, 0]]) - ref_mm
+    return t, path_x, np.asarray(window_mm, dtype=float)
+
+
+@dataclass(frozen=True, eq=False)
+class TrackedCycle:
+    """A tracked cycle, scheduled and composed with the belt: what the IK takes.
+
+    Attributes:
+        trajectory: the plan composed with the belt's estimated motion
+            (:class:`BeltTrajectory`, for :func:`cell.cellrun.stage_ik`).
+        motion: the belt during the cycle.
+        settings: the run's settings with the arm's home at the tracked start (the IK's seed,
+            :func:`start_posture`).
+        knots: the knots (world frame) with the nozzle's tilt limited (:func:`limit_tilt`).
+        tilt_limited: how many knots had their tilt limited.
+    """
+
+    trajectory: BeltTrajectory
+    motion: BeltMotion
+    settings: Any
+    knots: Any
+    tilt_limited: int
+
+    def summary(self) -> dict:
+        return {**self.motion.summary(), "max_tilt_deg": self.settings.tracking.max_tilt_deg,
+                "tilt_limited_knots": self.tilt_limited}
+
+
+def tilt_warning(summary: dict) -> str:
+    """The report's line about a tracked cycle's limited tilt (``summary``: its
+    :meth:`TrackedCycle.summary`)."""
+    return (f"tracking: the nozzle's tilt across the path was limited to "
+            f"{summary['max_tilt_deg']:g} deg at {summary['tilt_limited_knots']} knots (the "
+            f"surface leans more there): a tracked cycle cannot slow down for its joints")
+
+
+def plan_tracking(settings, traj, ref_mm: float, knots, *, rng: np.random.Generator,
+                  window_mm=None, start_encoder_mm: float | None = None) -> TrackedCycle:
     """Schedule a tracked cycle and compose its path with the belt's estimated motion.
 
     Args:
@@ -411,34 +513,25 @@ def plan_tracking(settings, traj, ref_mm: float, *, rng: np.random.Generator,
             ``rate_hz``, ``standoff_mm``, ``layout``, ``robot``).
         traj: the plan, in the belt frame shifted by ``ref_mm`` (the station's frame).
         ref_mm: the encoder reading at which the plan's frame is the world frame, mm.
+        knots: the knots the plan passes, world frame at ``ref_mm`` (their frames orient the
+            nozzle).
         rng: the belt's jitter and the encoder's noise.
         window_mm: (lo, hi) world x in [mm]; default ``settings.tracking.window_mm`` or probed.
         start_encoder_mm: the encoder reading at t = 0 when the caller scheduled it (a line);
             default: :func:`schedule` centres the sweep on the station.
 
     Returns:
-        (the composed trajectory for :func:`cell.cellrun.stage_ik`, the belt's motion, the
-        settings with the arm's home at the tracked start: the IK's seed, :func:`start_posture`).
+        TrackedCycle.
 
     Raises:
         LimitError: the belt is too fast for the window (``value``: the largest feasible speed).
     """
+    from .toolframes import offset_along_tool, tool_rotations
+
     s, tr = settings, settings.tracking
-    v = s.conveyor.speed_mm_s
-    t_plan = traj.times(s.rate_hz)
-    pos = traj.sample(t_plan)[0]
-    if window_mm is None:
-        window_mm = tr.window_mm
-    if window_mm is None:
-        ys = np.linspace(pos[:, 1].min(), pos[:, 1].max(), 5)  # reach is not monotone in y
-        probed = probe_window(s, ys, float(pos[:, 2].mean() + s.standoff_mm),
-                              s.layout.station_x_mm)
-        window_mm = (probed[0] + tr.window_margin_mm, probed[1] - tr.window_margin_mm)
-    window = np.asarray(window_mm, dtype=float)
-    t = _lead_in_times(t_plan, tr.sync_s, s.rate_hz)
-    path_x = np.concatenate([np.full(len(t) - len(t_plan), pos[0, 0]), pos[:, 0]]) - ref_mm
+    t, path_x, window = sweep(s, traj, ref_mm, window_mm)
     try:
-        e0 = schedule(path_x, t, v, window, centre_mm=s.layout.station_x_mm)
+        e0 = schedule(path_x, t, s.conveyor.speed_mm_s, window, centre_mm=s.layout.station_x_mm)
     except LimitError as exc:
         exc.name = "conveyor.speed_mm_s"
         raise
@@ -459,12 +552,13 @@ def plan_tracking(settings, traj, ref_mm: float, *, rng: np.random.Generator,
                 "speed %.0f mm/s, encoder estimate error mean %.3f mm", e0, *window, vmax,
                 float(np.abs(motion.estimate_error_mm).mean()))
     moving = BeltTrajectory(traj, motion, ref_mm)
-    start = moving.sample([0.0])[0][0] + [0.0, 0.0, s.standoff_mm]
-    from .toolframes import nozzle_down
-
-    home = start_posture(s, start, nozzle_down(1)[0])
+    limited, n_limited = limit_tilt(knots, tr.max_tilt_deg)
+    rot0 = tool_rotations(limited.normals, limited.tangents, moving.knot_phase([0.0]),
+                          tilt_deg=s.tilt_deg, lead_deg=s.lead_deg)
+    home = start_posture(s, offset_along_tool(moving.sample([0.0])[0], rot0, s.standoff_mm)[0],
+                         rot0[0])
     seeded = dataclasses.replace(s, robot=dataclasses.replace(s.robot, home_rad=tuple(home)))
-    return moving, motion, seeded
+    return TrackedCycle(moving, motion, seeded, limited, n_limited)
 
 
 def check_not_retimed(joints) -> None:
@@ -476,8 +570,8 @@ def check_not_retimed(joints) -> None:
     """
     if joints.slowed:
         raise LimitError(f"the tracked path needs the joints {joints.slowdown:.2f}x faster than "
-                         "their limits allow; glue slower (--speed) or run the belt slower",
-                         "speed_mm_s", joints.slowdown)
+                         "their limits allow; glue slower (--speed), run the belt slower or "
+                         "lean the nozzle less (--max-tilt)", "speed_mm_s", joints.slowdown)
 
 
 def _dispenser_class():

@@ -239,10 +239,10 @@ class World:
         was = gc.isenabled()
         gc.disable()
         try:
-            v, f = v.tolist(), f.ravel().tolist()  # once for both shapes
-            col = pb.createCollisionShape(pb.GEOM_MESH, vertices=v, indices=f,
+            vl, fl = v.tolist(), f.ravel().tolist()  # once for both shapes
+            col = pb.createCollisionShape(pb.GEOM_MESH, vertices=vl, indices=fl,
                                           physicsClientId=self.client)
-            vis = pb.createVisualShape(pb.GEOM_MESH, vertices=v, indices=f, rgbaColor=list(rgba),
+            vis = pb.createVisualShape(pb.GEOM_MESH, vertices=vl, indices=fl, rgbaColor=list(rgba),
                                        physicsClientId=self.client)
         finally:
             if was:
@@ -512,27 +512,6 @@ class World:
         rgb = np.reshape(np.asarray(rgb, dtype=np.uint8), (height, width, 4))[:, :, :3]
         seg = np.reshape(np.asarray(seg, dtype=np.int64), (height, width))
         return TopView(rgb, seg, centre[:2].copy(), np.array([hx, hy]))
-
-
-    def add_spheres(self, centres_mm, radius_mm: float, rgba=(1.0, 0.12, 0.78, 1.0)) -> list[int]:
-        """Add static visual-only spheres (markers: no collision shape, rays pass them);
-        returns their body ids.
-
-        Args:
-            centres_mm: (N, 3) sphere centres, world frame, mm.
-            radius_mm: their radius in mm.
-        """
-        c = to_m(centres_mm).reshape(-1, 3)
-        if len(c) == 0:
-            return []
-        vis = pb.createVisualShape(pb.GEOM_SPHERE, radius=float(to_m(radius_mm)),
-                                   rgbaColor=list(rgba), physicsClientId=self.client)
-        ids = []
-        for s in range(0, len(c), 256):  # PyBullet creates a batch in one call
-            out = pb.createMultiBody(0.0, -1, vis, batchPositions=c[s:s + 256].tolist(),
-                                     physicsClientId=self.client)
-            ids += list(out) if isinstance(out, (list, tuple)) else [out]
-        return ids
 
     def camera_image(self, eye_mm, target_mm, size_px: tuple[int, int], *, fov_deg: float = 40.0,
                      up=(0.0, 0.0, 1.0)) -> np.ndarray:

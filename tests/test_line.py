@@ -1,8 +1,7 @@
-"""The line: soles on one belt, the scanner through the belt's stops, parts per hour; the video."""
+"""The line: soles on one belt, the scanner through the belt's stops, parts per hour."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 
 import numpy as np
@@ -11,7 +10,7 @@ import pytest
 from cell.cellrun import RunSettings
 from cell.conveyor import Conveyor, ConveyorConfig
 from cell.errors import InputError, LimitError
-from cell.line import LineSettings, _encoder_gated, run_line
+from cell.line import LineSettings, _encoder_gated, _tracking_start, run_line
 
 
 def test_line_settings_are_checked(tmp_path):
@@ -67,8 +66,6 @@ def lines(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="in progress: the tracked path of some parts needs the joints faster "
-                   "than their limits (issue 15 follow-up)", strict=False)
 def test_stop_and_go_stops_the_belt_for_every_part(lines):
     res = lines["stop-and-go"]
     s = res.summary
@@ -91,40 +88,52 @@ def test_stop_and_go_stops_the_belt_for_every_part(lines):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="in progress: the tracked path of some parts needs the joints faster "
-                   "than their limits (issue 15 follow-up)", strict=False)
 def test_tracking_never_stops_the_belt_and_is_faster(lines):
     track, stop = lines["tracking"].summary, lines["stop-and-go"].summary
     assert track["belt_stops"] == 0 and track["coverage_min"] >= 0.95
     assert track["offset_abs_mean_mm"] <= 0.3
     assert track["parts_per_hour"] > stop["parts_per_hour"]
-    part = lines["tracking"].out_dir / "parts" / "part-01"
-    html = (part / "replay.html").read_text()
-    assert '"belt_motion": {' in html or "belt_motion" in html
+    # the arm kept up on the moving belt without re-timing (a tracked cycle cannot wait)
+    assert all(p["slowdown"] == 1.0 for p in lines["tracking"].parts)
+    assert track["robot_utilisation"] > stop["robot_utilisation"]
+    # a tracked part's replay carries the belt's motion (the sole rides on); a stopped one not
+    html = {m: (lines[m].out_dir / "parts" / "part-01" / "replay.html").read_text()
+            for m in lines}
+    assert '"belt_motion":{' in html["tracking"] and '"belt_motion":null' in html["stop-and-go"]
 
 
-@pytest.mark.slow
-def test_tracking_with_soles_too_close_refuses_and_leaves_nothing(tmp_path):
-    s = LineSettings(parts=3, mode="tracking", gap_mm=50.0, plan_s=1.0, workers=1)
+def test_a_tracked_part_starts_centred_on_time_late_in_the_window_or_refuses():
+    from cell.cellrun import stage_plan
+    from cell.tracking import TrackingSettings, path_span_mm, sweep
+
+    run = RunSettings(mode="tracking", tracking=TrackingSettings(window_mm=(400.0, 1200.0)))
+    u = np.linspace(0.0, 2 * np.pi, 40, endpoint=False)  # counter-clockwise from the heel
+    traj = stage_plan(run, np.column_stack([800 - 80 * np.cos(u), -40 * np.sin(u),
+                                            np.full_like(u, 20.0)]))
+    belt, enc_st = run.conveyor, 1000.0  # the sole is centred at the station at encoder 1000
+    t, x, window = sweep(run, traj, enc_st)
+    a, b = path_span_mm(x, t, belt.speed_mm_s)
+    # on time: the sweep centred on the station, no wait
+    start, e, wait = _tracking_start(run, traj, enc_st, belt, 1.0, 1.0, 1.0)
+    assert e + 0.5 * (a + b) == pytest.approx(800.0) and start == pytest.approx(e / 100.0)
+    assert wait == (start, start)
+    # the arm is late: the part starts when it is free, further downstream
+    late = start + 0.3
+    start2, e2, wait2 = _tracking_start(run, traj, enc_st, belt, 1.0, late, 1.0)
+    assert start2 == pytest.approx(late) and e2 == pytest.approx(100.0 * late)
+    assert wait2 == (start, late) and e2 + b <= 1200.0
+    # too late: the sole would be out of the window before the arm could start on it
+    t_hi = (1200.0 - b) / 100.0
     with pytest.raises(LimitError, match="widen the gap") as exc:
-        run_line(s, tmp_path / "line")
-    assert exc.value.part >= 1 and not (tmp_path / "line").exists()
-    assert not list(tmp_path.iterdir())
+        _tracking_start(run, traj, enc_st, belt, 1.0, t_hi + 0.5, 1.0)
+    assert exc.value.name == "gap_mm" and exc.value.value == pytest.approx(50.0)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="in progress: the glue is hard to see in the rendered frames (issue 15 "
-                   "follow-up)", strict=False)
-def test_a_cycle_video_is_written_headless(tmp_path):
-    pytest.importorskip("imageio_ffmpeg")
-    import imageio.v3 as iio
-
-    from cell.cellrun import run_cell
-
-    res = run_cell(dataclasses.replace(RunSettings(), mode="tracking"), tmp_path / "run",
-                   figures=False, replay=False, video="mp4")
-    frames = iio.imread(res.files["video"])
-    assert frames.ndim == 4 and len(frames) > 50 and frames.shape[-1] == 3
-    # the bead appears: the glue's magenta is in the last frame, not in the first
-    magenta = lambda f: np.count_nonzero((f[..., 0] > 200) & (f[..., 1] < 90) & (f[..., 2] > 150))  # noqa: E731
-    assert magenta(frames[-1]) > 50 * max(1, magenta(frames[0]))
+def test_a_belt_too_fast_for_the_window_stops_the_line_and_leaves_nothing(tmp_path):
+    s = LineSettings(parts=2, mode="tracking", plan_s=1.0, workers=1,
+                     cell=RunSettings(conveyor=ConveyorConfig(speed_mm_s=400.0)))
+    with pytest.raises(LimitError, match="largest feasible belt speed") as exc:
+        run_line(s, tmp_path / "line")
+    assert exc.value.part == 0 and str(exc.value).startswith("part 0: ")
+    assert not list(tmp_path.iterdir())  # neither the line folder nor its hidden sibling

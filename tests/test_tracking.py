@@ -10,7 +10,14 @@ from hypothesis import strategies as st
 
 from cell.conveyor import ConveyorConfig
 from cell.errors import InputError, LimitError
-from cell.tracking import EncoderModel, TrackingSettings, max_belt_speed, path_span_mm, schedule
+from cell.tracking import (
+    EncoderModel,
+    TrackingSettings,
+    limit_tilt,
+    max_belt_speed,
+    path_span_mm,
+    schedule,
+)
 
 
 # -- the belt's motion profile -------------------------------------------------------------------
@@ -128,16 +135,67 @@ def test_tracking_settings_are_checked():
         TrackingSettings(window_mm=(900.0, 300.0))
     with pytest.raises(InputError, match="2 encoder readings"):
         TrackingSettings(velocity_window_s=0.001, encoder_rate_hz=1000.0)
+    with pytest.raises(LimitError, match="max_tilt_deg"):
+        TrackingSettings(max_tilt_deg=-1.0)
+
+
+# -- the nozzle's tilt ---------------------------------------------------------------------------
+def _knots(lean_deg, slope_deg, n=12):
+    """Knots on a circle (counter-clockwise), each normal leaning ``lean_deg`` outward across
+    the path, the path climbing at ``slope_deg``."""
+    from cell.knots import Knots
+
+    u = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    radial = np.column_stack([np.cos(u), np.sin(u), np.zeros(n)])
+    along = np.column_stack([-np.sin(u), np.cos(u), np.zeros(n)])
+    a, b = np.radians(slope_deg), np.radians(np.asarray(lean_deg, float) * np.ones(n))[:, None]
+    tan = np.cos(a) * along + np.sin(a) * np.array([0.0, 0.0, 1.0])
+    up = np.array([0.0, 0.0, 1.0]) - tan[:, 2:3] * tan
+    up /= np.linalg.norm(up, axis=1, keepdims=True)
+    return Knots(100 * radial, tan, np.cos(b) * up + np.sin(b) * radial)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-80.0, 80.0), min_size=12, max_size=12), st.floats(-30.0, 30.0),
+       st.floats(0.0, 60.0))
+def test_limit_tilt_caps_the_lean_across_the_path_and_keeps_the_rest(lean, slope, cap):
+    k = _knots(lean, slope)
+    out, n = limit_tilt(k, cap)
+    up = np.array([0.0, 0.0, 1.0]) - k.tangents[:, 2:3] * k.tangents  # the vertical across
+    up /= np.linalg.norm(up, axis=1, keepdims=True)
+    outward = np.cross(k.tangents, up)
+    lean_out = np.degrees(np.arctan2(np.einsum("ij,ij->i", out.normals, outward),
+                                     np.einsum("ij,ij->i", out.normals, up)))
+    big = np.abs(lean) > cap + 1e-6
+    assert n == big.sum()
+    np.testing.assert_allclose(np.abs(lean_out[big]), cap, atol=1e-6)
+    np.testing.assert_allclose(out.normals[~big], k.normals[~big], atol=1e-12)
+    # frames stay frames: unit normals orthogonal to the unchanged tangents and positions
+    np.testing.assert_allclose(np.einsum("ij,ij->i", out.normals, out.tangents), 0, atol=1e-9)
+    np.testing.assert_allclose(out.tangents, k.tangents)
+    np.testing.assert_allclose(out.positions, k.positions)
+    assert np.all(lean_out[big] * np.asarray(lean)[big] >= -1e-9)  # toward vertical, not past
+
+
+def test_limit_tilt_leaves_flat_knots_alone():
+    k = _knots(10.0, 5.0)
+    out, n = limit_tilt(k, 15.0)
+    assert n == 0 and out is k
 
 
 # -- a tracked cycle -----------------------------------------------------------------------------
+VIDEO = dict(fps=5.0, size_px=(480, 300))
+"""The tests' video: a third of the pixels and frames of the default, the same camera."""
+
+
 @pytest.fixture(scope="module")
-def cycles():
-    """The default cycle stop-and-go, tracked at 100 mm/s with 10 ms latency, and tracked
-    without the feed-forward."""
+def cycles(tmp_path_factory):
+    """The default cycle stop-and-go, tracked at 100 mm/s with 10 ms latency (and its video),
+    and tracked without the feed-forward."""
     import dataclasses
 
     from cell.cellrun import RunSettings, simulate
+    from cell.video import write_cycle_video
     from cell.world import World
 
     base = RunSettings()
@@ -147,7 +205,18 @@ def cycles():
                         feedforward=False)))):
         with World() as w:
             out[name] = simulate(s, w)
+            if name == "track" and _has_ffmpeg():
+                out["video"] = write_cycle_video(w, out[name], tmp_path_factory.mktemp("video")
+                                                 / "cycle.mp4", **VIDEO)
     return out
+
+
+def _has_ffmpeg() -> bool:
+    try:
+        import imageio_ffmpeg  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 @pytest.mark.slow
@@ -168,8 +237,10 @@ def test_tracking_at_100_mm_s_meets_the_target(cycles):
     # the sole really rode the belt during the cycle: its glue landed along 0.6 m of world x
     assert np.ptp(track.deposit.points_mm[:, 0]) > 500.0
     assert np.ptp(stop.deposit.points_mm[:, 0]) < 300.0
-    # the same plan: the belt-frame path is the stop-and-go one
+    # the same plan: the belt-frame path is the stop-and-go one; the default sole is flat
+    # enough that the nozzle's tilt was nowhere limited
     assert track.trajectory.duration == pytest.approx(stop.trajectory.duration)
+    assert ts["tilt_limited_knots"] == 0 and not track.warnings
 
 
 @pytest.mark.slow
@@ -178,6 +249,100 @@ def test_without_feedforward_the_bead_lags_by_the_latency(cycles):
     assert lag["encoder_error_mean_mm"] == pytest.approx(1.0, abs=0.15)  # 100 mm/s x 10 ms
     assert track["encoder_error_mean_mm"] < 0.1
     assert lag["offset_abs_mean_mm"] > 2 * track["offset_abs_mean_mm"]
+
+
+def _glue_px(frame: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the glue's magenta (red and blue well above green; shading and the MP4's
+    chroma keep the hue, not the exact colour)."""
+    r, g, b = (frame[..., i].astype(int) for i in range(3))
+    return (r > 120) & (b > 90) & (g < 0.6 * np.minimum(r, b))
+
+
+@pytest.mark.slow
+def test_the_cycle_video_shows_the_glue_landing_on_the_moving_sole(cycles):
+    if "video" not in cycles:
+        pytest.skip("imageio-ffmpeg is not installed (pip install 'solecell[video]')")
+    import imageio.v3 as iio
+    from scipy.ndimage import binary_dilation
+
+    frames = iio.imread(cycles["video"])
+    track = cycles["track"]
+    n = int(np.ceil(track.joints.duration * VIDEO["fps"])) + 1  # then 1 s on the last frame
+    assert frames.shape == (n + 5, 300, 480, 3)
+    glue = np.array([_glue_px(f).sum() for f in frames[:n]])
+    # none before the valve opens, a bead ~2 px wide along the whole rim at the end, drawn as it
+    # lands: a quarter of it after a quarter of the cycle, more than half at three quarters
+    # (the tool hides some of it on its way round)
+    assert glue[0] == 0 and glue[-1] > 1500
+    assert 0.1 < glue[n // 4] / glue[-1] < 0.5 and 0.35 < glue[3 * n // 4] / glue[-1] < 0.9
+    # a loop around the picture's middle, as wide as three quarters of it (the sole's length)
+    ys, xs = np.nonzero(_glue_px(frames[n - 1]))
+    assert 0.6 * 480 < np.ptp(xs) < 0.95 * 480
+    assert abs(xs.mean() - 240) < 40 and abs(ys.mean() - 150) < 40
+    # the camera rides with the sole (it travels 0.6 m): its top fills the middle throughout;
+    # the glue rides with it too: on its rim, not left where it landed in the world
+    for f in frames[[0, n // 4, n // 2, 3 * n // 4, n - 1]]:
+        sole, glue = _sole_px(f), _glue_px(f)
+        ys, xs = np.nonzero(sole)
+        assert len(xs) > 0.12 * 480 * 300 and abs(xs.mean() - 240) < 50
+        on = binary_dilation(sole, iterations=4) & glue
+        assert on.sum() >= 0.95 * glue.sum()
+
+
+def _sole_px(frame: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the sole's beige (the belt is black, the arm blue and grey, the sky white)."""
+    r, g, b = (frame[..., i].astype(int) for i in range(3))
+    return (r > 90) & (r - b > 12) & (r - b < 90) & (g > 0.8 * r)
+
+
+def _joint_speed_needed(settings, traj, knots) -> float:
+    """Peak joint speed / limit of a cycle's IK (as :func:`cell.cellrun.stage_ik` sets it up)
+    at the planned timing, without re-timing it."""
+    from cell.arm import DEFAULT_URDF
+    from cell.ik import solve_ik
+    from cell.station import load_station
+    from cell.toolframes import offset_along_tool, tool_rotations
+    from cell.world import World
+
+    t = traj.times(settings.rate_hz)
+    rot = tool_rotations(knots.normals, knots.tangents, traj.knot_phase(t))
+    tcp = offset_along_tool(traj.sample(t)[0], rot, settings.standoff_mm)
+    with World() as w:
+        arm = load_station(w, settings.layout, settings.robot.urdf or DEFAULT_URDF,
+                           settings.robot.tool_link, home_rad=settings.robot.home_rad)
+        return solve_ik(arm, tcp, rot, t_s=t, slow_down=False).velocity_ratio
+
+
+@pytest.mark.slow
+def test_a_cupped_sole_is_tracked_within_the_joint_limits_once_its_tilt_is_limited():
+    """The line's failure (seed 0, part 3): a cupped EU 46 sole's glue path runs on the lip's
+    inner slope, ~42 deg off vertical; a nozzle normal to it needs the joints faster than their
+    limits at the station and far more on the belt, where the cycle cannot be slowed down."""
+    import dataclasses
+
+    from cell.cellrun import RunSettings, stage_plan
+    from cell.knots import resample_knots
+    from cell.rim import Rim
+    from cell.sole import SoleSpec, make_sole
+    from cell.tracking import plan_tracking
+
+    sole = make_sole(SoleSpec(size_eu=46, cup_height_mm=3.8, cup_width_mm=6.0), margin_mm=3.0)
+    assert np.degrees(np.arccos(sole.glue_normal[:, 2])).min() > 35  # on the lip's slope
+    s = RunSettings(mode="tracking")
+    at = np.array([s.layout.station_x_mm, 0.0, 0.0])  # the true glue path at the station
+    knots = resample_knots(Rim(sole.glue_path + at, sole.glue_normal,
+                               np.ones(len(sole.glue_path), bool), margin_mm=3.0), s.n_knots)
+    traj = stage_plan(s, knots.positions)
+    need = {"station": _joint_speed_needed(s, traj, knots)}  # stop-and-go: re-timed by this
+    for cap in (90.0, 15.0):
+        run = dataclasses.replace(s, tracking=TrackingSettings(max_tilt_deg=cap))
+        cyc = plan_tracking(run, traj, s.layout.station_x_mm, knots, rng=np.random.default_rng(0))
+        assert cyc.tilt_limited == (knots.n if cap < 90 else 0)
+        need[cap] = _joint_speed_needed(cyc.settings, cyc.trajectory, cyc.knots)
+    print(f"\ncupped EU 46 sole, joint speed needed / limits: station {need['station']:.2f}, "
+          f"tracked {need[90.0]:.2f}, tracked with the tilt limited to 15 deg {need[15.0]:.2f}")
+    assert need["station"] > 1.0 and need[90.0] > 2 * need["station"]  # the failure
+    assert need[15.0] < 0.8  # the fix, with margin
 
 
 @pytest.mark.slow

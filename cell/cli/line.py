@@ -24,6 +24,8 @@ def options() -> dict:
                       "glued)", {}),
         "--latency": ("cell.tracking.latency_s", "encoder latency in tracking mode [s]",
                       dict(type=nonnegative_float, metavar="S")),
+        "--max-tilt": ("cell.tracking.max_tilt_deg", "tracking: the nozzle leans at most this "
+                       "far from vertical across the path [deg]", dict(metavar="DEG")),
     }
 
 

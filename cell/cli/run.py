@@ -67,6 +67,8 @@ def options() -> dict:
         "--feedforward": ("tracking.feedforward", "compensate the encoder's latency with its "
                           "velocity (tracking mode)", {}),
         "--belt-jitter": ("tracking.belt_jitter", "the belt's speed jitters while tracked", {}),
+        "--max-tilt": ("tracking.max_tilt_deg", "tracking: the nozzle leans at most this far "
+                       "from vertical across the path [deg]", dict(metavar="DEG")),
     }
 
 
