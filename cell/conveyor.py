@@ -76,7 +76,7 @@ class ConveyorConfig:
         for i, st in enumerate(stops):
             if len(st) != 2 or st[1] < 0:
                 raise InputError(f"stops[{i}] must be (start_s, dwell_s >= 0), got {st}")
-            if st[0] < end:
+            if st[0] < end - 1e-9:  # a stop may start as the last one's ramp ends
                 raise InputError(f"stops[{i}] starts at {st[0]:g} s, before the previous stop "
                                  f"ends ({end:g} s)")
             end = st[0] + st[1] + 2 * self.ramp_s

@@ -57,17 +57,22 @@ def test_a_scan_through_a_belt_stop_is_stitched_by_the_encoder(world, rng):
 
 @pytest.fixture(scope="module")
 def lines(tmp_path_factory):
-    base = tmp_path_factory.mktemp("line")
-    out = {}
-    for mode in ("stop-and-go", "tracking"):
-        s = LineSettings(parts=2, mode=mode, plan_s=1.5, workers=2, seed=3)
-        out[mode] = run_line(s, base / mode)
-    return out
+    """Two-part lines (seed 3: a cupped sole among them) in each mode, run on first use; the
+    default five parts are benchmarks/bench_line.py's."""
+    base, out = tmp_path_factory.mktemp("line"), {}
+
+    def get(mode):  # run on first use: under pytest-xdist a worker runs only what its tests read
+        if mode not in out:
+            out[mode] = run_line(LineSettings(parts=2, mode=mode, plan_s=1.5, workers=2, seed=3),
+                                 base / mode)
+        return out[mode]
+
+    return get
 
 
 @pytest.mark.slow
 def test_stop_and_go_stops_the_belt_for_every_part(lines):
-    res = lines["stop-and-go"]
+    res = lines("stop-and-go")
     s = res.summary
     assert s["belt_stops"] == 2 and s["parts"] == 2
     t0, t1 = res.times
@@ -89,16 +94,22 @@ def test_stop_and_go_stops_the_belt_for_every_part(lines):
 
 @pytest.mark.slow
 def test_tracking_never_stops_the_belt_and_is_faster(lines):
-    track, stop = lines["tracking"].summary, lines["stop-and-go"].summary
+    track, stop = lines("tracking").summary, lines("stop-and-go").summary
     assert track["belt_stops"] == 0 and track["coverage_min"] >= 0.95
     assert track["offset_abs_mean_mm"] <= 0.3
     assert track["parts_per_hour"] > stop["parts_per_hour"]
-    # the arm kept up on the moving belt without re-timing (a tracked cycle cannot wait)
-    assert all(p["slowdown"] == 1.0 for p in lines["tracking"].parts)
+    # the arm kept up on the moving belt without re-timing (a tracked cycle cannot wait), the
+    # cupped sole's too (part 1, EU 36), its nozzle's tilt limited (the report says so); glued
+    # stop-and-go with the nozzle normal to its lip, the same part is re-timed
+    parts = lines("tracking").parts
+    assert all(p["slowdown"] == 1.0 for p in parts)
+    assert [bool(p["warnings"]) for p in parts] == [False, True]
+    assert "tilt across the path was limited" in parts[1]["warnings"][0]
+    assert lines("stop-and-go").parts[1]["slowdown"] > 1.1
     assert track["robot_utilisation"] > stop["robot_utilisation"]
     # a tracked part's replay carries the belt's motion (the sole rides on); a stopped one not
-    html = {m: (lines[m].out_dir / "parts" / "part-01" / "replay.html").read_text()
-            for m in lines}
+    html = {m: (lines(m).out_dir / "parts" / "part-01" / "replay.html").read_text()
+            for m in ("stop-and-go", "tracking")}
     assert '"belt_motion":{' in html["tracking"] and '"belt_motion":null' in html["stop-and-go"]
 
 

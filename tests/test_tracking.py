@@ -190,8 +190,9 @@ VIDEO = dict(fps=5.0, size_px=(480, 300))
 
 @pytest.fixture(scope="module")
 def cycles(tmp_path_factory):
-    """The default cycle stop-and-go, tracked at 100 mm/s with 10 ms latency (and its video),
-    and tracked without the feed-forward."""
+    """The default cycle stop-and-go ("stop"), tracked at 100 mm/s with 10 ms latency ("track",
+    and its "video" and "gif"), and tracked without the feed-forward ("lag"); each simulated on first use
+    (under pytest-xdist, a worker makes only what its own tests read)."""
     import dataclasses
 
     from cell.cellrun import RunSettings, simulate
@@ -199,16 +200,26 @@ def cycles(tmp_path_factory):
     from cell.world import World
 
     base = RunSettings()
-    out = {}
-    for name, s in (("stop", base), ("track", dataclasses.replace(base, mode="tracking")),
-                    ("lag", dataclasses.replace(base, mode="tracking", tracking=TrackingSettings(
-                        feedforward=False)))):
-        with World() as w:
-            out[name] = simulate(s, w)
-            if name == "track" and _has_ffmpeg():
-                out["video"] = write_cycle_video(w, out[name], tmp_path_factory.mktemp("video")
-                                                 / "cycle.mp4", **VIDEO)
-    return out
+    runs = {"stop": base, "track": dataclasses.replace(base, mode="tracking"),
+            "lag": dataclasses.replace(base, mode="tracking",
+                                       tracking=TrackingSettings(feedforward=False))}
+    out: dict = {}
+
+    def get(name):
+        if name not in out:
+            key = "track" if name in ("video", "gif") else name
+            with World() as w:
+                out[key] = simulate(runs[key], w)
+                if key == "track":  # rendered in the cycle's own world
+                    folder = tmp_path_factory.mktemp("video")
+                    out["gif"] = write_cycle_video(w, out[key], folder / "cycle.gif",
+                                                   size_px=(160, 100), max_frames=6, hold_s=0.0)
+                    if _has_ffmpeg():
+                        out["video"] = write_cycle_video(w, out[key], folder / "cycle.mp4",
+                                                         **VIDEO)
+        return out.get(name)
+
+    return get
 
 
 def _has_ffmpeg() -> bool:
@@ -221,7 +232,7 @@ def _has_ffmpeg() -> bool:
 
 @pytest.mark.slow
 def test_tracking_at_100_mm_s_meets_the_target(cycles):
-    stop, track = cycles["stop"], cycles["track"]
+    stop, track = cycles("stop"), cycles("track")
     assert track.settings.conveyor.speed_mm_s == 100.0 and track.settings.tracking.latency_s == 0.01
     s, t = stop.summary, track.summary
     ts = track.stages["tracking"]
@@ -245,7 +256,7 @@ def test_tracking_at_100_mm_s_meets_the_target(cycles):
 
 @pytest.mark.slow
 def test_without_feedforward_the_bead_lags_by_the_latency(cycles):
-    lag, track = cycles["lag"].stages["tracking"], cycles["track"].stages["tracking"]
+    lag, track = cycles("lag").stages["tracking"], cycles("track").stages["tracking"]
     assert lag["encoder_error_mean_mm"] == pytest.approx(1.0, abs=0.15)  # 100 mm/s x 10 ms
     assert track["encoder_error_mean_mm"] < 0.1
     assert lag["offset_abs_mean_mm"] > 2 * track["offset_abs_mean_mm"]
@@ -260,13 +271,13 @@ def _glue_px(frame: np.ndarray) -> np.ndarray:
 
 @pytest.mark.slow
 def test_the_cycle_video_shows_the_glue_landing_on_the_moving_sole(cycles):
-    if "video" not in cycles:
+    if cycles("video") is None:
         pytest.skip("imageio-ffmpeg is not installed (pip install 'solecell[video]')")
     import imageio.v3 as iio
     from scipy.ndimage import binary_dilation
 
-    frames = iio.imread(cycles["video"])
-    track = cycles["track"]
+    frames = iio.imread(cycles("video"))
+    track = cycles("track")
     n = int(np.ceil(track.joints.duration * VIDEO["fps"])) + 1  # then 1 s on the last frame
     assert frames.shape == (n + 5, 300, 480, 3)
     glue = np.array([_glue_px(f).sum() for f in frames[:n]])
@@ -287,6 +298,23 @@ def test_the_cycle_video_shows_the_glue_landing_on_the_moving_sole(cycles):
         assert len(xs) > 0.12 * 480 * 300 and abs(xs.mean() - 240) < 50
         on = binary_dilation(sole, iterations=4) & glue
         assert on.sum() >= 0.95 * glue.sum()
+
+
+def test_a_video_format_that_cannot_be_written_is_refused_before_anything_runs():
+    from cell.video import check_video
+
+    with pytest.raises(InputError, match="one of mp4, gif, got 'avi'"):
+        check_video("avi")
+
+
+@pytest.mark.slow
+def test_the_cycle_gif_is_written_too(cycles):
+    import imageio.v3 as iio
+
+    frames = iio.imread(cycles("gif"))
+    assert frames.shape[:3] == (6, 100, 160)  # max_frames caps a 7 s cycle; no hold
+    glue = [_glue_px(f[..., :3]).sum() for f in frames]  # a GIF's palette keeps the magenta
+    assert glue[0] == 0 and glue[-1] > 100
 
 
 def _sole_px(frame: np.ndarray) -> np.ndarray:
