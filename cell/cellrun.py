@@ -29,6 +29,7 @@ from .conveyor import ConveyorConfig, SolePose
 from .dispenser import GlueConfig
 from .errors import CellError, InputError, OutputExistsError
 from .io import atomic_path, write_json
+from .jointlimits import JointMotion
 from .profile import RobotProfile
 from .quality import BeadModel
 from .scanner import ScannerConfig
@@ -67,10 +68,11 @@ class RunSettings:
         margin_mm: the glue path runs this far inside the rim, along the top surface.
         scanner, conveyor: the profiler and the belt.
         n_knots: knots taken from the scanned rim (the paper: 169, 85, 43).
-        knot_spacing: ``arc`` (equal arc length, this project's default) or ``scan-lines``
-            (equal belt travel: a profile scanner's raw rim points, one per scan line on each
-            side, sparse where the rim runs across the belt at heel and toe; the paper's knots
-            were such scanned points, and only uneven knots make beta matter).
+        knot_spacing: ``arc`` (equal arc length, this project's default), ``scan-lines``
+            (equal belt travel on the smoothed glue path: one per scan line on each side, sparse
+            where the rim runs across the belt at heel and toe) or ``subsample`` (the paper's:
+            every k-th of the scanner's own rim points, raw, moved onto the glue path; only
+            uneven knots make beta matter). See :mod:`cell.knots`.
         beta: knot-time exponent (0 uniform, 0.5 centripetal, 1 chordal).
         timing: ``uniform-scale`` (the paper), ``time-optimal`` or ``constant-speed``.
         closed: ``periodic`` (C1 loop, at rest at the seam) or ``paper`` (first knot repeated).
@@ -88,6 +90,8 @@ class RunSettings:
         mode: ``stop-and-go`` (the belt stops the sole at the station) or ``tracking`` (the arm
             glues the sole on the running belt, :mod:`cell.tracking`).
         tracking: the encoder, its latency and the tracking window (``tracking`` mode).
+        joints: how the TCP path becomes joint motion: nozzle-frame smoothing, and what a plan
+            that breaks a joint limit gets (re-timed, or the run stops).
     """
 
     seed: int = 0
@@ -120,6 +124,7 @@ class RunSettings:
     robot: RobotProfile = field(default_factory=RobotProfile)
     mode: str = "stop-and-go"
     tracking: TrackingSettings = field(default_factory=TrackingSettings)
+    joints: JointMotion = field(default_factory=JointMotion)
 
     def __post_init__(self):
         """Every setting is checked here, before any stage runs (a bad config costs nothing)."""
@@ -144,7 +149,7 @@ class RunSettings:
         for name, cls in (("sole", SoleSpec), ("pose", SolePose), ("scanner", ScannerConfig),
                           ("conveyor", ConveyorConfig), ("glue", GlueConfig), ("bead", BeadModel),
                           ("layout", CellLayout), ("robot", RobotProfile),
-                          ("tracking", TrackingSettings)):
+                          ("tracking", TrackingSettings), ("joints", JointMotion)):
             if not isinstance(getattr(self, name), cls):
                 raise InputError(f"{name} must be a {cls.__name__}, got "
                                  f"{type(getattr(self, name)).__name__}")
@@ -213,8 +218,10 @@ class CellResult:
         scan: the stitched point cloud (belt frame).
         knots: the run's ``n_knots`` knots with frames (belt frame).
         knot_sets: {n: Knots} for every count extracted (the run's and ``also_knots``).
-        trajectory: the planned TCP trajectory through the knots (world frame).
-        joints: the joint trajectory that was executed (its ``t_s`` is the executed timing).
+        trajectory: the TCP trajectory through the knots (world frame): the plan, re-timed
+            within the joint limits if it broke one (``stages["plan"]`` has the plan's figures).
+        joints: the joint trajectory that was executed (its ``t_s`` is the executed timing),
+            with its exact joint velocities and accelerations.
         tracking: what the arm did at every physics step.
         deposit: where the glue went.
         bead: the bead measured against ``bead_path_mm``.
@@ -285,48 +292,112 @@ def stage_scan(world, settings: RunSettings, sole, pose: SolePose, rng: np.rando
 
 def stage_knots(settings: RunSettings, points_belt: np.ndarray, counts: tuple[int, ...]) -> dict:
     """Cloud -> rim -> glue path -> knots with frames: ``{n: Knots}`` for every count (belt frame)."""
-    from .knots import resample_knots
+    from .knots import resample_knots, scan_rim_points
     from .rim import RimSettings, extract_rim, inset_rim
 
     rim_s = RimSettings(noise_mm=min(settings.scanner.noise_mm, 2.0))
     rim = extract_rim(points_belt, rim_s)
     loop = inset_rim(rim, points_belt, settings.margin_mm, rim_s)  # the glue path
-    return {n: resample_knots(loop, n, spacing=settings.knot_spacing) for n in dict.fromkeys(counts)}
+    raw = (scan_rim_points(rim, points_belt, loop=loop) if settings.knot_spacing == "subsample"
+           else None)  # the scanner's own rim points, for the paper's knots
+    return {n: resample_knots(loop, n, spacing=settings.knot_spacing, raw_points=raw)
+            for n in dict.fromkeys(counts)}
 
 
-def stage_plan(settings: RunSettings, knots_world: np.ndarray):
-    """The TCP trajectory through the knots (world frame): a :class:`~cell.planner.Trajectory`."""
+def stage_plan(settings: RunSettings, knots_world: np.ndarray, joints=None):
+    """The TCP trajectory through the knots (world frame): a :class:`~cell.planner.Trajectory`;
+    with ``joints`` (a :class:`~cell.jointlimits.JointPath` on this path) within their limits."""
     from .planner import plan
 
     s = settings
     return plan(knots_world, beta=s.beta, v_max=s.v_max_mm_s, a_max=s.a_max_mm_s2, timing=s.timing,
                 closed=True if s.closed == "periodic" else "paper",
-                speed=s.speed_mm_s if s.timing == "constant-speed" else None)
+                speed=s.speed_mm_s if s.timing == "constant-speed" else None, joints=joints)
 
 
 def stage_ik(world, settings: RunSettings, traj, knots, obstacles: tuple[int, ...]):
-    """Nozzle frames along the trajectory, the arm on its station, IK at the controller rate:
-    ``(Arm, JointTrajectory)``. ``knots`` are the knots (frames) the trajectory passes, world
-    frame; the arm gets no contacts with ``obstacles`` (it is position-controlled)."""
-    from .arm import check_reach
-    from .ik import solve_ik
-    from .station import load_station
-    from .toolframes import offset_along_tool, tool_rotations
+    """The arm on its station and the joint motion along the trajectory:
+    ``(Arm, Trajectory, JointTrajectory, JointPeaks of the plan)``.
+
+    The nozzle frames are splined along the path (C2 in arc length, from the knots' smoothed
+    frames); IK is solved on the plan's phase-plane grid and the joints become a C2 function of
+    the path parameter (:func:`cell.jointlimits.solve_joint_path`). If the plan breaks a joint
+    velocity or acceleration limit, it is re-timed within every limit (the returned trajectory;
+    ``settings.joints.on_limit == "retime"``) or the run stops naming the joint and the sample
+    (``JointLimitError``). The joint trajectory is then sampled at the controller rate with its
+    exact velocities and accelerations. ``knots`` are the knots (frames) the trajectory passes,
+    world frame; the arm gets no contacts with ``obstacles`` (it is position-controlled).
+    """
+    from .errors import ReachError
+    from .jointlimits import MAX_RETIME, check_joint_limits, joint_peaks, sample_joints, solve_joint_path
+    from .planner import DEFAULT_GRID
+    from .timing import grid_breaks
+    from .toolframes import tcp_along
 
     s = settings
-    t = traj.times(s.rate_hz)
-    pos = traj.sample(t)[0]
-    tangents, normals = knots.tangents, knots.normals
-    if s.closed == "paper":  # the path returns to knot 0 as knot n
-        tangents, normals = np.vstack([tangents, tangents[:1]]), np.vstack([normals, normals[:1]])
-    rot = tool_rotations(normals, tangents, traj.knot_phase(t), tilt_deg=s.tilt_deg,
-                         lead_deg=s.lead_deg)
-    tcp = offset_along_tool(pos, rot, s.standoff_mm)
+    path = traj.spline
+    arm, frames = _arm_and_frames(world, s, traj, knots, obstacles)
+
+    def tcp(u):
+        return tcp_along(path, frames, u, s.standoff_mm)
+
+    grid = grid_breaks(path, DEFAULT_GRID)
+    joints = solve_joint_path(arm, grid, tcp,
+                              acceleration_limit=s.robot.joint_acceleration_limit_rad_s2)
+    peaks = joint_peaks(joints, traj.law)
+    planned = traj
+    if peaks.ratio > 1.0 + 1e-6:
+        if s.joints.on_limit == "stop":
+            check_joint_limits(joints, traj.law, s.rate_hz)  # raises, naming joint and sample
+        traj = stage_plan(s, knots.positions, joints=joints)
+        if traj.duration > MAX_RETIME * planned.duration:
+            j, kind = peaks.worst
+            raise ReachError(f"joint '{joints.joint_names[j]}' needs the plan "
+                             f"{traj.duration / planned.duration:.0f}x slower to hold its {kind} "
+                             "limit: the path passes a singularity or the IK changed branch",
+                             reason=f"joint {kind}")
+    jt = sample_joints(arm, joints, traj.law, traj.times(s.rate_hz), tcp,
+                       slowdown=traj.duration / planned.duration)
+    return arm, traj, jt, peaks
+
+
+def _arm_and_frames(world, s: RunSettings, traj, knots, obstacles):
+    """The arm on its station (no contacts with ``obstacles``: it is position-controlled) and the
+    nozzle frames along the plan's path, C2 in arc length from the knots' smoothed frames."""
+    from .arm import check_reach
+    from .station import load_station
+    from .toolframes import nozzle_frames, path_arc_length
+
+    ends = path_arc_length(traj.spline, traj.spline.params)  # knot i at params[i]; the last closes
+    frames = nozzle_frames(knots.normals, knots.tangents, ends[:len(knots.positions)],
+                           loop_mm=float(ends[-1]), tilt_deg=s.tilt_deg, lead_deg=s.lead_deg,
+                           smoothing_mm=s.joints.normal_smoothing_mm)
     arm = load_station(world, s.layout, s.robot.urdf or _default_urdf(), s.robot.tool_link,
                        home_rad=s.robot.home_rad)
     for other in obstacles:
         world.disable_collisions(arm.body, other)
     check_reach(arm, knots.positions, what="knot")
+    return arm, frames
+
+
+def stage_ik_tracking(world, settings: RunSettings, traj, moving, knots, obstacles):
+    """The joint motion of a tracked cycle: ``(Arm, JointTrajectory)``.
+
+    The TCP targets depend on time, not only on the path (the belt moves them), so the joints
+    cannot be a function of the path parameter: the nozzle frames are those of the plan's path
+    (C2 in arc length), the positions are ``moving`` (:class:`cell.tracking.BeltTrajectory`) at the
+    controller times, and the IK is solved sample by sample (:func:`cell.ik.solve_ik`, which says
+    when the joints' velocity limits would need a slower cycle: a tracked cycle cannot wait).
+    """
+    from .ik import solve_ik
+    from .toolframes import offset_along_tool, path_arc_length
+
+    s = settings
+    arm, frames = _arm_and_frames(world, s, traj, knots, obstacles)
+    t = moving.times(s.rate_hz)
+    u, _, _ = traj.law.param(np.clip(t - moving.motion.sync_s, 0.0, traj.duration))
+    rot = frames(path_arc_length(traj.spline, u))
+    tcp = offset_along_tool(moving.sample(t)[0], rot, s.standoff_mm)
     return arm, solve_ik(arm, tcp, rot, t_s=t)
 
 
@@ -337,9 +408,13 @@ def stage_execute(world, settings: RunSettings, arm, joints, path_length_mm: flo
     from .execute import execute
 
     glue = dataclasses.replace(settings.glue, nominal_speed_mm_s=settings.speed_mm_s)
+    t = joints.t_s - joints.t_s[0]  # the commanded TCP speed, for flow synchronised with it
+    command = (t, np.linalg.norm(np.gradient(joints.tcp_mm, t, axis=0), axis=1)) if len(t) > 1 else None
     dispenser = Dispenser(world, glue, target_bodies=list(targets), rng=rng,
-                          duration_s=joints.duration, path_length_mm=path_length_mm)
+                          duration_s=joints.duration, path_length_mm=path_length_mm,
+                          command_speed=command)
     log = execute(world, arm, joints, on_step=dispenser.on_step, realtime=realtime)
+    dispenser.close_valve(log.tcp_mm[-1], log.tcp_rot[-1][:, 2])  # a late valve lays glue at rest
     return log, dispenser.finish()
 
 
@@ -358,9 +433,18 @@ def stage_bead(settings: RunSettings, sole, pose: SolePose, deposit, knots_belt:
         path = resample_loop(loop, int(np.ceil(loop_length(loop) / 0.5)))  # every ~0.5 mm
         normals = inward = None
         reference = "scanned knots (no ground truth for this mesh)"
+    # the seam: where the cycle starts and ends, knot 0
     report = measure_deposit(deposit, path, surface_normals=normals, inward=inward,
-                             model=settings.bead)
+                             model=settings.bead, seam_point_mm=pose.to_sole(knots_belt[:1])[0])
     return report, path, reference
+
+
+def plan_summary(traj) -> dict:
+    """The plan stage's figures: duration, length, peak speed, acceleration and jerk."""
+    return {"duration_s": traj.duration, "length_mm": traj.arc_length(),
+            "max_speed_mm_s": traj.max_speed(), "max_acceleration_mm_s2": traj.max_acceleration(),
+            "jerk_max_mm_s3": traj.max_jerk(),
+            "acceleration_step_max_mm_s2": traj.acceleration_steps().max_at_knots()}
 
 
 class _Stages:
@@ -435,26 +519,31 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
             # belt -> world is a translation along x: the knots' frames stay as they are
             knots_world = dataclasses.replace(knots, positions=belt.belt_to_world(knots.positions))
             traj = stage_plan(settings, knots_world.positions)
-            st["plan"] = {"duration_s": traj.duration, "length_mm": traj.arc_length(),
-                          "max_speed_mm_s": traj.max_speed(),
-                          "max_acceleration_mm_s2": traj.max_acceleration()}
+            st["plan"] = plan_summary(traj)
         with stage("ik"):
             motion = None
             if settings.mode == "tracking":  # the plan composed with the belt's motion
                 from .tracking import check_not_retimed, plan_tracking
 
                 cyc = plan_tracking(settings, traj, belt.encoder_mm, knots_world, rng=rng_belt)
-                arm, jt = stage_ik(world, cyc.settings, cyc.trajectory, cyc.knots,
-                                   (body, belt.body))
+                arm, jt = stage_ik_tracking(world, cyc.settings, traj, cyc.trajectory, cyc.knots,
+                                            (body, belt.body))
                 check_not_retimed(jt)
+                planned_peaks = None
                 motion, st["tracking"] = cyc.motion, cyc.summary()
             else:
-                arm, jt = stage_ik(world, settings, traj, knots_world, (body, belt.body))
+                arm, traj, jt, planned_peaks = stage_ik(world, settings, traj, knots_world,
+                                                        (body, belt.body))
             st["ik"] = {"samples": len(jt.t_s),
                         "position_residual_max_mm": float(jt.position_residual_mm.max()),
                         "orientation_residual_max_deg": float(jt.orientation_residual_deg.max()),
                         "joint_velocity_ratio": jt.velocity_ratio,
-                        "slowdown": jt.slowdown, "slowed": jt.slowed, "duration_s": jt.duration}
+                        "slowdown": jt.slowdown, "slowed": jt.slowed, "duration_s": jt.duration,
+                        "joints": jt.motion_summary()}
+            if planned_peaks is not None:
+                st["ik"]["planned_joint_velocity_ratio"] = float(planned_peaks.velocity_ratio.max())
+                st["ik"]["planned_joint_acceleration_ratio"] = float(
+                    planned_peaks.acceleration_ratio.max())
         with stage("execute"):
             if motion is not None:
                 from .tracking import execute_tracking
@@ -466,7 +555,11 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
                                              rng_glue, realtime=realtime)
             st["execute"] = {k: v for k, v in log.summary().items() if k != "real_time_factor"}
             st["glue"] = {"emitted": deposit.emitted_count, "landed": deposit.landed_count,
-                          "missed_fraction": deposit.missed_fraction}
+                          "missed_fraction": deposit.missed_fraction,
+                          "preset": settings.glue.preset or "custom",
+                          "blob_volume_mm3": deposit.blob_volume_mm3,
+                          "underdosed_length_mm": deposit.underdosed_length_mm,
+                          "missing_volume_mm3": deposit.missing_volume_mm3}
         with stage("bead"):
             report, path_sole, reference = stage_bead(settings, sole, pose, deposit,
                                                       knots.positions)
@@ -478,10 +571,21 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
     finally:
         stage.close()
     warnings = []
-    if jt.slowed:
-        warnings.append(f"re-timed: the joints' velocity limits slowed the plan by "
-                        f"{jt.slowdown:.3f}x (planned {traj.duration:.3f} s, executed "
-                        f"{jt.duration:.3f} s)")
+    if jt.slowed and planned_peaks is not None:
+        j, kind = planned_peaks.worst
+        ratio = (planned_peaks.velocity_ratio if kind == "velocity"
+                 else planned_peaks.acceleration_ratio)[j]
+        warnings.append(f"re-timed: the plan broke the joint limits (joint '{jt.joint_names[j]}' "
+                        f"at {100 * ratio:.0f} % of its {kind} limit); re-timed within every "
+                        f"limit: {st['plan']['duration_s']:.3f} s -> {jt.duration:.3f} s "
+                        f"({jt.slowdown:.3f}x)")
+    if deposit.underdosed_length_mm > 0:
+        g, short = settings.glue, deposit.missing_volume_mm3
+        warnings.append(f"pump saturated: speed-synchronised flow held at its cap "
+                        f"({g.max_flow_factor:g}x nominal, above "
+                        f"{g.max_flow_factor * settings.speed_mm_s:g} mm/s) over "
+                        f"{deposit.underdosed_length_mm:.1f} mm of the path: {short:.1f} mm³ of "
+                        f"glue short ({100 * short / (deposit.emitted_volume_mm3 + short):.1f} %)")
     if motion is not None and st["tracking"]["tilt_limited_knots"]:
         warnings.append(tilt_warning(st["tracking"]))
     for w in warnings:
@@ -496,8 +600,8 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
 FILE_FRAMES = {
     "settings": "-", "sole_mesh": "sole", "sole_rim": "sole", "sole_glue_path": "sole",
     "sole_json": "sole", "cloud": "belt", "cloud_settings": "belt", "knots": "belt",
-    "trajectory": "world", "joints": "joint space", "tracking": "world", "droplets": "world",
-    "replay": "world", "video": "world",
+    "trajectory": "world", "joints": "joint space", "joints_info": "world (robot base pose)",
+    "tracking": "world", "droplets": "world", "replay": "world", "video": "world",
     "bead": "sole (arc length along the reference glue path)", "summary": "-", "report": "-",
 }
 """The frame of every file of a run folder (``knots_<n>`` are in the belt frame too)."""
@@ -520,6 +624,7 @@ def write_run(res: CellResult, out_dir: str | os.PathLike, *, world=None, figure
     Returns:
         {name: path} of the files written.
     """
+    from .export import side_path
     from .planner import plot_trajectory
     from .quality import plot_bead_profile, render_bead_top_view
     from .replay import write_droplets_csv, write_replay
@@ -535,7 +640,8 @@ def write_run(res: CellResult, out_dir: str | os.PathLike, *, world=None, figure
         if n != s.n_knots:
             files[f"knots_{n}"] = k.to_csv(out / f"knots_{n}.csv")
     files["trajectory"] = res.trajectory.to_csv(out / "trajectory.csv", s.rate_hz)
-    files["joints"] = res.joints.to_csv(out / "joints.csv")
+    files["joints"] = _write_joints(out / "joints.csv", res)
+    files["joints_info"] = side_path(files["joints"])
     files["tracking"] = _write_tracking(out / "tracking.csv", res.tracking)
     files["bead"] = res.bead.to_json(out / "bead.json")
     files["droplets"] = write_droplets_csv(out / "droplets.csv", res.deposit.points_mm,
@@ -682,6 +788,21 @@ def _knot_error(knots_belt: np.ndarray, truth_belt: np.ndarray) -> dict:
     return {"error_mean_mm": float(d.mean()), "error_max_mm": float(d.max())}
 
 
+def _write_joints(path: Path, res: CellResult) -> Path:
+    """``joints.csv`` with the glue flow command per sample and its side ``joints.json``."""
+    from .export import controller_info, flow_command, robot_name, write_joints_csv
+
+    s, jt, arm = res.settings, res.joints, res.arm
+    speed = np.linalg.norm(np.gradient(jt.tcp_mm, jt.t_s, axis=0), axis=1)
+    flow = flow_command(dataclasses.replace(s.glue, nominal_speed_mm_s=s.speed_mm_s), speed)
+    info = controller_info(jt, robot=robot_name(arm.urdf), urdf=arm.urdf, tool_link=arm.tool_link,
+                           tcp_offset_mm=s.robot.tcp_offset_mm, tcp_rpy_deg=s.robot.tcp_rpy_deg,
+                           base_position_mm=arm.base_position_mm,
+                           base_orientation_xyzw=arm.base_orientation_xyzw, flow=True,
+                           extra={"source": "solecell run", "tcp_path": "trajectory.csv"})
+    return write_joints_csv(path, jt, flow_mm3_s=flow, info=info)
+
+
 def _write_tracking(path: Path, log) -> Path:
     from .io import write_csv
 
@@ -720,16 +841,32 @@ def _headline(st: dict) -> dict:
         h["knot_error_max_mm"] = st["knots"]["error_max_mm"]
     h["cycle_time_s"] = st["ik"]["duration_s"]
     h["planned_cycle_time_s"] = st["plan"]["duration_s"]
+    joints = st["ik"]["joints"]
+    h["joint_limit_ratio"] = max(joints["velocity_ratio"], joints.get("acceleration_ratio", 0.0))
+    h["joint_acceleration_max_rad_s2"] = max(joints["max_acceleration_rad_s2"].values())
+    h["joint_jerk_max_rad_s3"] = max(joints["max_jerk_rad_s3"].values())
     h["path_length_mm"] = st["plan"]["length_mm"]
+    h["jerk_max_mm_s3"] = st["plan"]["jerk_max_mm_s3"]
+    h["acceleration_step_max_mm_s2"] = st["plan"]["acceleration_step_max_mm_s2"]
     h["tracking_error_mean_mm"] = st["execute"]["error_mean_mm"]
     h["tracking_error_max_mm"] = st["execute"]["error_max_mm"]
     bead = st["bead"]
     h["bead_reference"] = bead["reference"]
     h["coverage"] = bead["coverage"]
     h["gaps_count"] = bead["gaps_count"]
-    h["width_mean_mm"] = bead["width_mm"]["mean"]
-    h["width_std_mm"] = bead["width_mm"]["std"]
-    h["width_max_deviation_mm"] = bead["width_mm"].get("max_deviation")
+    w = bead["width_mm"]  # away from the seam
+    h["width_mean_mm"] = w["mean"]
+    h["width_std_mm"] = w["std"]
+    h["width_p1_mm"] = w.get("p1")
+    h["width_p99_mm"] = w.get("p99")
+    h["width_max_deviation_mm"] = w.get("max_deviation")
+    h["width_range_mm"] = w.get("range")
+    h["width_max_deviation_all_mm"] = bead["width_all_bins_mm"].get("max_deviation")
+    seam = bead.get("seam") or {}
+    h["seam_excess_volume_mm3"] = seam.get("excess_volume_mm3")
+    h["seam_max_width_mm"] = seam.get("max_width_mm")
+    h["seam_extent_mm"] = seam.get("extent_mm")
+    h["underdosed_length_mm"] = bead["pump_saturation"]["underdosed_length_mm"]
     h["offset_mean_mm"] = bead["offset_mm"]["mean"]
     h["glue_missed_fraction"] = bead["glue_missed_fraction"]
     return h
@@ -744,11 +881,15 @@ def _write_report(out: Path, res: CellResult, frames: dict, files: dict, timings
         f"{sole}; {s.n_knots} knots ({s.knot_spacing} spacing); beta = {s.beta:g}; "
         f"timing {s.timing} ({s.closed}); "
         f"limits {s.v_max_mm_s:g} mm/s, {s.a_max_mm_s2:g} mm/s²; speed {s.speed_mm_s:g} mm/s; "
-        f"glue {s.glue.flow_mode}, {s.glue.flow_mm3_s:g} mm³/s; seed {s.seed}.", ""]
+        f"glue {s.glue.flow_mode}, {s.glue.flow_mm3_s:g} mm³/s, dispenser physics "
+        f"{s.glue.preset or 'custom'}; seed {s.seed}.", "",
+        "Bead widths are taken away from the seam (where the cycle starts and ends, "
+        f"+-{s.bead.seam_window_mm:g} mm); the seam has its own figures (`seam_*`).", ""]
     lines += [f"**Warning:** {w}" for w in res.warnings] + ([""] if res.warnings else [])
     lines += ["| headline | value |", "| --- | --- |"]
     for k, v in res.summary.items():
         lines.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |")
+    lines += ["", "## Joints", "", _joint_table(res.stages["ik"]["joints"])]
     if timings:
         lines += ["", "| stage | wall time [s] |", "| --- | --- |"]
         lines += [f"| {k} | {v:.2f} |" for k, v in res.timings_s.items()]
@@ -757,7 +898,8 @@ def _write_report(out: Path, res: CellResult, frames: dict, files: dict, timings
                   "browser (offline, one file)."]
     figs = [("Sole, scan and knots", "sole_knots_png", "knots"),
             ("Trajectory", "trajectory_png", "trajectory"),
-            ("Bead", "bead_top_png", "bead top view"), ("", "bead_profile_png", "width and offset")]
+            ("Bead", "bead_top_png", "bead top view"),
+            ("", "bead_profile_png", "width and offset along the path, the seam marked")]
     for title, key, alt in figs:
         if key in files:
             lines += ["", f"## {title}" if title else "", "", f"![{alt}]({files[key].name})"]
@@ -768,6 +910,18 @@ def _write_report(out: Path, res: CellResult, frames: dict, files: dict, timings
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text("\n".join(lines))
     return out / "report.md"
+
+
+def _joint_table(joints: dict) -> str:
+    """The report's table of peak joint velocity, acceleration and jerk against the limits."""
+    acc_lim = joints.get("acceleration_limit_rad_s2", {})
+    rows = ["| joint | max \\|q̇\\| [rad/s] | limit | max \\|q̈\\| [rad/s²] | limit | "
+            "max jerk [rad/s³] |", "| --- | --- | --- | --- | --- | --- |"]
+    for name, v in joints["max_velocity_rad_s"].items():
+        rows.append(f"| {name} | {v:.3g} | {joints['velocity_limit_rad_s'][name]:.3g} | "
+                    f"{joints['max_acceleration_rad_s2'][name]:.3g} | "
+                    f"{acc_lim.get(name, float('nan')):.3g} | {joints['max_jerk_rad_s3'][name]:.3g} |")
+    return "\n".join(rows)
 
 
 def dataset_sample(index: int, seed: int, work_dir: Path, *, n_knots: int = 85,

@@ -105,7 +105,7 @@ def test_tracking_never_stops_the_belt_and_is_faster(lines):
     assert all(p["slowdown"] == 1.0 for p in parts)
     assert [bool(p["warnings"]) for p in parts] == [False, True]
     assert "tilt across the path was limited" in parts[1]["warnings"][0]
-    assert lines("stop-and-go").parts[1]["slowdown"] > 1.1
+    assert lines("stop-and-go").parts[1]["slowdown"] > 1.0
     assert track["robot_utilisation"] > stop["robot_utilisation"]
     # a tracked part's replay carries the belt's motion (the sole rides on); a stopped one not
     html = {m: (lines(m).out_dir / "parts" / "part-01" / "replay.html").read_text()

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from cell.conveyor import ConveyorConfig
@@ -159,6 +159,7 @@ def _knots(lean_deg, slope_deg, n=12):
 @given(st.lists(st.floats(-80.0, 80.0), min_size=12, max_size=12), st.floats(-30.0, 30.0),
        st.floats(0.0, 60.0))
 def test_limit_tilt_caps_the_lean_across_the_path_and_keeps_the_rest(lean, slope, cap):
+    assume(np.all(np.abs(np.abs(lean) - cap) > 1e-6))  # not on the cap, to rounding
     k = _knots(lean, slope)
     out, n = limit_tilt(k, cap)
     up = np.array([0.0, 0.0, 1.0]) - k.tangents[:, 2:3] * k.tangents  # the vertical across
@@ -323,21 +324,26 @@ def _sole_px(frame: np.ndarray) -> np.ndarray:
     return (r > 90) & (r - b > 12) & (r - b < 90) & (g > 0.8 * r)
 
 
-def _joint_speed_needed(settings, traj, knots) -> float:
-    """Peak joint speed / limit of a cycle's IK (as :func:`cell.cellrun.stage_ik` sets it up)
-    at the planned timing, without re-timing it."""
-    from cell.arm import DEFAULT_URDF
+def _joint_speed_needed(settings, traj, knots, moving=None) -> float:
+    """Peak joint speed / limit of a cycle's IK at its planned timing, without re-timing it:
+    the nozzle frames as :func:`cell.cellrun.stage_ik_tracking` builds them, the TCP at rest at
+    the station or, with ``moving`` (a :class:`cell.tracking.BeltTrajectory`), riding the belt."""
+    from cell.cellrun import _arm_and_frames
     from cell.ik import solve_ik
-    from cell.station import load_station
-    from cell.toolframes import offset_along_tool, tool_rotations
+    from cell.toolframes import offset_along_tool, path_arc_length
     from cell.world import World
 
-    t = traj.times(settings.rate_hz)
-    rot = tool_rotations(knots.normals, knots.tangents, traj.knot_phase(t))
-    tcp = offset_along_tool(traj.sample(t)[0], rot, settings.standoff_mm)
+    if moving is None:
+        t = traj.times(settings.rate_hz)
+        u, pos = traj.law.param(t)[0], traj.sample(t)[0]
+    else:
+        t = moving.times(settings.rate_hz)
+        u = traj.law.param(np.clip(t - moving.motion.sync_s, 0.0, traj.duration))[0]
+        pos = moving.sample(t)[0]
     with World() as w:
-        arm = load_station(w, settings.layout, settings.robot.urdf or DEFAULT_URDF,
-                           settings.robot.tool_link, home_rad=settings.robot.home_rad)
+        arm, frames = _arm_and_frames(w, settings, traj, knots, ())
+        rot = frames(path_arc_length(traj.spline, u))
+        tcp = offset_along_tool(pos, rot, settings.standoff_mm)
         return solve_ik(arm, tcp, rot, t_s=t, slow_down=False).velocity_ratio
 
 
@@ -366,7 +372,7 @@ def test_a_cupped_sole_is_tracked_within_the_joint_limits_once_its_tilt_is_limit
         run = dataclasses.replace(s, tracking=TrackingSettings(max_tilt_deg=cap))
         cyc = plan_tracking(run, traj, s.layout.station_x_mm, knots, rng=np.random.default_rng(0))
         assert cyc.tilt_limited == (knots.n if cap < 90 else 0)
-        need[cap] = _joint_speed_needed(cyc.settings, cyc.trajectory, cyc.knots)
+        need[cap] = _joint_speed_needed(cyc.settings, traj, cyc.knots, cyc.trajectory)
     print(f"\ncupped EU 46 sole, joint speed needed / limits: station {need['station']:.2f}, "
           f"tracked {need[90.0]:.2f}, tracked with the tilt limited to 15 deg {need[15.0]:.2f}")
     assert need["station"] > 1.0 and need[90.0] > 2 * need["station"]  # the failure

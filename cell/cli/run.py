@@ -18,6 +18,7 @@ def options() -> dict:
     choices from the modules' vocabularies, so each lives in one place."""
     from ..cellrun import CLOSED_LOOPS
     from ..dispenser import FLOW_MODES
+    from ..jointlimits import JOINT_LIMIT_ACTIONS
     from ..knots import KNOT_SPACINGS
     from ..planner import TIMING_LAWS
     from ..sole import SIDES
@@ -37,8 +38,9 @@ def options() -> dict:
         "--noise": ("scanner.noise_mm", "scanner depth noise sigma [mm]",
                     dict(type=nonnegative_float, metavar="MM")),
         "--n": ("n_knots", "knots (the paper: 169, 85, 43)", dict(type=positive_int, metavar="KNOTS")),
-        "--knot-spacing": ("knot_spacing", "knots at equal arc length or equal belt travel (like raw "
-                           "scanner points)", dict(choices=KNOT_SPACINGS)),
+        "--knot-spacing": ("knot_spacing", "knots at equal arc length, at equal belt travel, or "
+                           "every k-th of the scanner's own rim points (the paper's)",
+                           dict(choices=KNOT_SPACINGS)),
         "--beta": ("beta", "knot-time exponent 0..1", dict(type=unit_float)),
         "--timing": ("timing", "timing law",
                      dict(choices=TIMING_LAWS)),
@@ -69,6 +71,11 @@ def options() -> dict:
         "--belt-jitter": ("tracking.belt_jitter", "the belt's speed jitters while tracked", {}),
         "--max-tilt": ("tracking.max_tilt_deg", "tracking: the nozzle leans at most this far "
                        "from vertical across the path [deg]", dict(metavar="DEG")),
+        "--joint-limits": ("joints.on_limit", "a plan breaking a joint limit is re-timed within "
+                           "every limit or the run stops", dict(choices=JOINT_LIMIT_ACTIONS)),
+        "--normal-smoothing": ("joints.normal_smoothing_mm", "sigma of the knot normals' "
+                               "smoothing along the loop [mm]",
+                               dict(type=nonnegative_float, metavar="MM")),
     }
 
 
@@ -84,6 +91,11 @@ def add_parser(sub) -> None:
     p.add_argument("--config", metavar="settings.json",
                    help="reproduce a run from its settings.json (options given as well override it)")
     add_setting_options(p, RunSettings(), options())
+    from ..dispenser import GLUE_PRESETS
+
+    p.add_argument("--dispenser", choices=list(GLUE_PRESETS), dest="glue_preset",
+                   help="dispensing physics: ideal (no valve delay, lag or blob) or realistic "
+                        "(the values of cell.dispenser.GLUE_PRESETS; default: the settings')")
     p.add_argument("--gui", action="store_true", help="watch in the PyBullet GUI (real time)")
     p.add_argument("--video", nargs="?", const="mp4", choices=("mp4", "gif"), default=None,
                    help="also render the cycle headless into cycle.mp4 (or cycle.gif); needs "
@@ -99,6 +111,10 @@ def settings_from_args(args):
 
     opts = options()
     d = (RunSettings.from_json(args.config) if args.config else RunSettings()).to_dict()
+    if getattr(args, "glue_preset", None):
+        from ..dispenser import GLUE_PRESETS
+
+        d["glue"].update(GLUE_PRESETS[args.glue_preset])
     try:
         return RunSettings.from_dict(apply_setting_options(args, d, opts))
     except InputError as exc:  # name the option that carries the bad value
