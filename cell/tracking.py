@@ -90,7 +90,8 @@ class TrackingSettings:
     # normal to it swings its axis by twice that around heel and toe, so the wrist needs 1.2-2.2x
     # its velocity limits at the station and 1.7-5.0x on the belt at 100 mm/s (the sole drifts
     # toward the wrist's singularity downstream). At 15 deg the same parts need 0.55-0.78x on the
-    # belt; flat soles (at most 13 deg) are not touched (measured on the line's seeds 0 and 3).
+    # belt; flat soles (at most 13 deg) are not touched (measured on the line's seeds 0 and 3
+    # with unsmoothed frames; with the C2 nozzle frames, the EU 46 sole: 1.70x, 4.16x, 0.46x).
     max_tilt_deg: float = 15.0
 
     def __post_init__(self):
