@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .checks import check_choice, check_int, check_number
+from .collisions import CollisionCheck, surface_points
 from .conveyor import ConveyorConfig, SolePose
 from .dispenser import GlueConfig
 from .errors import CellError, InputError, OutputExistsError
@@ -91,6 +92,7 @@ class RunSettings:
         tracking: the encoder, its latency and the tracking window (``tracking`` mode).
         joints: how the TCP path becomes joint motion: nozzle-frame smoothing, and what a plan
             that breaks a joint limit gets (re-timed, or the run stops).
+        collisions: the collision check of the arm's path before execution.
     """
 
     seed: int = 0
@@ -124,6 +126,7 @@ class RunSettings:
     mode: str = "stop-and-go"
     tracking: TrackingSettings = field(default_factory=TrackingSettings)
     joints: JointMotion = field(default_factory=JointMotion)
+    collisions: CollisionCheck = field(default_factory=CollisionCheck)
 
     def __post_init__(self):
         """Every setting is checked here, before any stage runs (a bad config costs nothing)."""
@@ -148,7 +151,8 @@ class RunSettings:
         for name, cls in (("sole", SoleSpec), ("pose", SolePose), ("scanner", ScannerConfig),
                           ("conveyor", ConveyorConfig), ("glue", GlueConfig), ("bead", BeadModel),
                           ("layout", CellLayout), ("robot", RobotProfile),
-                          ("tracking", TrackingSettings), ("joints", JointMotion)):
+                          ("tracking", TrackingSettings), ("joints", JointMotion),
+                          ("collisions", CollisionCheck)):
             if not isinstance(getattr(self, name), cls):
                 raise InputError(f"{name} must be a {cls.__name__}, got "
                                  f"{type(getattr(self, name)).__name__}")
@@ -314,19 +318,29 @@ def stage_plan(settings: RunSettings, knots_world: np.ndarray, joints=None):
                 speed=s.speed_mm_s if s.timing == "constant-speed" else None, joints=joints)
 
 
-def stage_ik(world, settings: RunSettings, traj, knots, obstacles: tuple[int, ...]):
-    """The arm on its station and the joint motion along the trajectory:
-    ``(Arm, Trajectory, JointTrajectory, JointPeaks of the plan)``.
+def stage_ik(world, settings: RunSettings, traj, knots, obstacles, parts=None):
+    """The arm on its station, its start configuration and the joint motion along the trajectory:
+    ``(Arm, Trajectory, JointTrajectory, JointPeaks of the plan, StartPose or None,
+    Clearance or None)``.
 
     The nozzle frames are splined along the path (C2 in arc length, from the knots' smoothed
-    frames); IK is solved on the plan's phase-plane grid and the joints become a C2 function of
-    the path parameter (:func:`cell.jointlimits.solve_joint_path`). If the plan breaks a joint
-    velocity or acceleration limit, it is re-timed within every limit (the returned trajectory;
+    frames). The start is the profile's home, or searched along the path
+    (:func:`cell.startpose.find_start`: joint-limit margin, manipulability, no collision). IK is
+    solved on the plan's phase-plane grid and the joints become a C2 function of the path
+    parameter (:func:`cell.jointlimits.solve_joint_path`). If the plan breaks a joint velocity or
+    acceleration limit, it is re-timed within every limit (the returned trajectory;
     ``settings.joints.on_limit == "retime"``) or the run stops naming the joint and the sample
     (``JointLimitError``). The joint trajectory is then sampled at the controller rate with its
-    exact velocities and accelerations. ``knots`` are the knots (frames) the trajectory passes,
-    world frame; the arm gets no contacts with ``obstacles`` (it is position-controlled).
+    exact velocities and accelerations, and checked for collisions (CollisionError).
+
+    ``knots`` are the knots (frames) the trajectory passes, world frame. ``obstacles`` names
+    the bodies around the arm, ``{"sole": id, "belt": id}`` (a sequence of ids is named
+    ``body <id>``); the arm gets no contacts with them (it is position-controlled), so the
+    collision check is what keeps it out of them. ``parts`` gives points on the surface of the
+    parts the nozzle works on, ``{"sole": (M, 3) world mm}``: those are measured by their points
+    (:mod:`cell.collisions`), not as bodies.
     """
+    from .collisions import check_path
     from .errors import ReachError
     from .jointlimits import MAX_RETIME, check_joint_limits, joint_peaks, sample_joints, solve_joint_path
     from .planner import DEFAULT_GRID
@@ -335,13 +349,14 @@ def stage_ik(world, settings: RunSettings, traj, knots, obstacles: tuple[int, ..
 
     s = settings
     path = traj.spline
-    arm, frames = _arm_and_frames(world, s, traj, knots, obstacles)
+    arm, frames, scene = _arm_and_frames(world, s, traj, knots, obstacles, parts)
 
     def tcp(u):
         return tcp_along(path, frames, u, s.standoff_mm)
 
     grid = grid_breaks(path, DEFAULT_GRID)
-    joints = solve_joint_path(arm, grid, tcp,
+    start = _start(arm, s, *tcp(grid), scene)
+    joints = solve_joint_path(arm, grid, tcp, q0=None if start is None else start.q_rad,
                               acceleration_limit=s.robot.joint_acceleration_limit_rad_s2)
     peaks = joint_peaks(joints, traj.law)
     planned = traj
@@ -357,30 +372,55 @@ def stage_ik(world, settings: RunSettings, traj, knots, obstacles: tuple[int, ..
                              reason=f"joint {kind}")
     jt = sample_joints(arm, joints, traj.law, traj.times(s.rate_hz), tcp,
                        slowdown=traj.duration / planned.duration)
-    return arm, traj, jt, peaks
+    clearance = check_path(scene, jt.q_rad) if s.collisions.enabled else None
+    return arm, traj, jt, peaks, start, clearance
 
 
-def _arm_and_frames(world, s: RunSettings, traj, knots, obstacles):
-    """The arm on its station (no contacts with ``obstacles``: it is position-controlled) and the
-    nozzle frames along the plan's path, C2 in arc length from the knots' smoothed frames."""
+def _arm_and_frames(world, s: RunSettings, traj, knots, obstacles, parts):
+    """The arm of the robot profile on its station (no contacts with ``obstacles``: it is
+    position-controlled), the nozzle frames along the plan's path (C2 in arc length from the
+    knots' smoothed frames) and what its links must keep clear of (:class:`Clearances`)."""
     from .arm import check_reach
-    from .station import load_station
+    from .collisions import Clearances
+    from .station import load_profile
     from .toolframes import nozzle_frames, path_arc_length
 
     ends = path_arc_length(traj.spline, traj.spline.params)  # knot i at params[i]; the last closes
     frames = nozzle_frames(knots.normals, knots.tangents, ends[:len(knots.positions)],
                            loop_mm=float(ends[-1]), tilt_deg=s.tilt_deg, lead_deg=s.lead_deg,
-                           smoothing_mm=s.joints.normal_smoothing_mm)
-    arm = load_station(world, s.layout, s.robot.urdf or _default_urdf(), s.robot.tool_link,
-                       home_rad=s.robot.home_rad)
-    for other in obstacles:
+                           smoothing_mm=s.joints.normal_smoothing_mm,
+                           max_tilt_deg=s.joints.max_tilt_deg)
+    arm = load_profile(world, s.robot, s.layout)
+    bodies = dict(obstacles) if isinstance(obstacles, dict) else {f"body {b}": b for b in obstacles}
+    for other in bodies.values():
         world.disable_collisions(arm.body, other)
     check_reach(arm, knots.positions, what="knot")
-    return arm, frames
+    parts = dict(parts or {})
+    assert arm.mount is not None  # load_profile stands the arm on its stand
+    scene = Clearances(arm, {"stand": arm.mount, **{n: b for n, b in bodies.items()
+                                                    if n not in parts}},
+                       s.collisions, parts=parts, mount="stand")
+    return arm, frames, scene
 
 
-def stage_ik_tracking(world, settings: RunSettings, traj, moving, knots, obstacles):
-    """The joint motion of a tracked cycle: ``(Arm, JointTrajectory)``.
+def _scene_of(belt, body: int, sole, pose: SolePose) -> tuple[dict, dict]:
+    """The bodies around the arm, ``{"sole", "belt"}``, and the sole as points on its surface
+    (world frame, mm), where the belt is now: the ``obstacles`` and ``parts`` of :func:`stage_ik`."""
+    sole_world = belt.belt_to_world(pose.to_belt(sole.vertices))
+    return {"sole": body, "belt": belt.body}, {"sole": surface_points(sole_world, sole.faces)}
+
+
+def _start(arm, s: RunSettings, tcp_mm, rot, scene):
+    """The searched start configuration (:class:`~cell.startpose.StartPose`), or None when the
+    profile gives a home."""
+    from .startpose import find_start
+
+    return None if s.robot.home_rad is not None else find_start(arm, tcp_mm, rot, clearances=scene)
+
+
+def stage_ik_tracking(world, settings: RunSettings, traj, moving, knots, obstacles, parts=None):
+    """The joint motion of a tracked cycle: ``(Arm, JointTrajectory, StartPose or None,
+    Clearance or None)``; arguments as :func:`stage_ik`.
 
     The TCP targets depend on time, not only on the path (the belt moves them), so the joints
     cannot be a function of the path parameter: the nozzle frames are those of the plan's path
@@ -388,23 +428,29 @@ def stage_ik_tracking(world, settings: RunSettings, traj, moving, knots, obstacl
     controller times, and the IK is solved sample by sample (:func:`cell.ik.solve_ik`, which says
     when the joints' velocity limits would need a slower cycle: a tracked cycle cannot wait).
     """
+    from .collisions import check_path
     from .ik import solve_ik
     from .toolframes import offset_along_tool, path_arc_length
 
     s = settings
-    arm, frames = _arm_and_frames(world, s, traj, knots, obstacles)
+    arm, frames, scene = _arm_and_frames(world, s, traj, knots, obstacles, parts)
     t = moving.times(s.rate_hz)
     u, _, _ = traj.law.param(np.clip(t - moving.motion.sync_s, 0.0, traj.duration))
     rot = frames(path_arc_length(traj.spline, u))
     tcp = offset_along_tool(moving.sample(t)[0], rot, s.standoff_mm)
-    return arm, solve_ik(arm, tcp, rot, t_s=t)
+    start = _start(arm, s, tcp, rot, scene)
+    jt = solve_ik(arm, tcp, rot, t_s=t, q0=None if start is None else start.q_rad)
+    clearance = check_path(scene, jt.q_rad) if s.collisions.enabled else None
+    return arm, jt, start, clearance
 
 
 def stage_execute(world, settings: RunSettings, arm, joints, path_length_mm: float, targets,
                   rng: np.random.Generator, *, realtime: bool = False):
-    """The arm runs the joint trajectory while the dispenser lays glue: ``(TrackingLog, Deposit)``."""
+    """The arm runs the joint trajectory, with the profile's servo gains, while the dispenser
+    lays glue: ``(TrackingLog, Deposit, TorqueDemand)`` (the last: the torques the trajectory
+    asks of the motors, by inverse dynamics before it runs)."""
     from .dispenser import Dispenser
-    from .execute import execute
+    from .execute import execute, torque_demand
 
     glue = dataclasses.replace(settings.glue, nominal_speed_mm_s=settings.speed_mm_s)
     t = joints.t_s - joints.t_s[0]  # the commanded TCP speed, for flow synchronised with it
@@ -412,9 +458,12 @@ def stage_execute(world, settings: RunSettings, arm, joints, path_length_mm: flo
     dispenser = Dispenser(world, glue, target_bodies=list(targets), rng=rng,
                           duration_s=joints.duration, path_length_mm=path_length_mm,
                           command_speed=command)
-    log = execute(world, arm, joints, on_step=dispenser.on_step, realtime=realtime)
+    demand = torque_demand(arm, joints)
+    log = execute(world, arm, joints, on_step=dispenser.on_step, realtime=realtime,
+                  position_gain_1_s=settings.robot.position_gain_1_s,
+                  velocity_gain=settings.robot.velocity_gain)
     dispenser.close_valve(log.tcp_mm[-1], log.tcp_rot[-1][:, 2])  # a late valve lays glue at rest
-    return log, dispenser.finish()
+    return log, dispenser.finish(), demand
 
 
 def stage_bead(settings: RunSettings, sole, pose: SolePose, deposit, knots_belt: np.ndarray):
@@ -521,38 +570,47 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
             st["plan"] = plan_summary(traj)
         with stage("ik"):
             motion = None
+            obstacles, parts = _scene_of(belt, body, sole, pose)
             if settings.mode == "tracking":  # the plan composed with the belt's motion
                 from .tracking import check_not_retimed, plan_tracking
 
                 cyc = plan_tracking(settings, traj, belt.encoder_mm, knots_world, rng=rng_belt)
-                arm, jt = stage_ik_tracking(world, cyc.settings, traj, cyc.trajectory, cyc.knots,
-                                            (body, belt.body))
+                arm, jt, start, clearance = stage_ik_tracking(world, cyc.settings, traj,
+                                                              cyc.trajectory, cyc.knots,
+                                                              obstacles, parts)
                 check_not_retimed(jt)
                 planned_peaks = None
                 motion, st["tracking"] = cyc.motion, cyc.summary()
             else:
-                arm, traj, jt, planned_peaks = stage_ik(world, settings, traj, knots_world,
-                                                        (body, belt.body))
+                arm, traj, jt, planned_peaks, start, clearance = stage_ik(
+                    world, settings, traj, knots_world, obstacles, parts)
             st["ik"] = {"samples": len(jt.t_s),
                         "position_residual_max_mm": float(jt.position_residual_mm.max()),
                         "orientation_residual_max_deg": float(jt.orientation_residual_deg.max()),
                         "joint_velocity_ratio": jt.velocity_ratio,
                         "slowdown": jt.slowdown, "slowed": jt.slowed, "duration_s": jt.duration,
-                        "joints": jt.motion_summary()}
+                        "joints": jt.motion_summary(),
+                        "start": start.to_dict() if start else {"home_rad": list(arm.home_rad)}}
             if planned_peaks is not None:
                 st["ik"]["planned_joint_velocity_ratio"] = float(planned_peaks.velocity_ratio.max())
                 st["ik"]["planned_joint_acceleration_ratio"] = float(
                     planned_peaks.acceleration_ratio.max())
+            if clearance is not None:
+                st["collisions"] = clearance.to_dict()
         with stage("execute"):
             if motion is not None:
+                from .execute import torque_demand
                 from .tracking import execute_tracking
 
                 log, deposit = execute_tracking(world, settings, arm, jt, traj.arc_length(), belt,
                                                 motion, [body], rng_glue, realtime=realtime)
+                demand = torque_demand(arm, jt)
             else:
-                log, deposit = stage_execute(world, settings, arm, jt, traj.arc_length(), [body],
-                                             rng_glue, realtime=realtime)
+                log, deposit, demand = stage_execute(world, settings, arm, jt, traj.arc_length(),
+                                                     [body], rng_glue, realtime=realtime)
             st["execute"] = {k: v for k, v in log.summary().items() if k != "real_time_factor"}
+            st["execute"]["torque_ratio_max"] = dict(zip(jt.joint_names, demand.ratio.tolist(),
+                                                               strict=True))
             st["glue"] = {"emitted": deposit.emitted_count, "landed": deposit.landed_count,
                           "missed_fraction": deposit.missed_fraction,
                           "preset": settings.glue.preset or "custom",
@@ -569,22 +627,8 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
                     np.abs(report.offset_mm[report.covered]).mean())
     finally:
         stage.close()
-    warnings = []
-    if jt.slowed and planned_peaks is not None:
-        j, kind = planned_peaks.worst
-        ratio = (planned_peaks.velocity_ratio if kind == "velocity"
-                 else planned_peaks.acceleration_ratio)[j]
-        warnings.append(f"re-timed: the plan broke the joint limits (joint '{jt.joint_names[j]}' "
-                        f"at {100 * ratio:.0f} % of its {kind} limit); re-timed within every "
-                        f"limit: {st['plan']['duration_s']:.3f} s -> {jt.duration:.3f} s "
-                        f"({jt.slowdown:.3f}x)")
-    if deposit.underdosed_length_mm > 0:
-        g, short = settings.glue, deposit.missing_volume_mm3
-        warnings.append(f"pump saturated: speed-synchronised flow held at its cap "
-                        f"({g.max_flow_factor:g}x nominal, above "
-                        f"{g.max_flow_factor * settings.speed_mm_s:g} mm/s) over "
-                        f"{deposit.underdosed_length_mm:.1f} mm of the path: {short:.1f} mm³ of "
-                        f"glue short ({100 * short / (deposit.emitted_volume_mm3 + short):.1f} %)")
+    warnings = _warnings(settings, st["plan"]["duration_s"], planned_peaks, jt, clearance, log,
+                         deposit, demand)
     if motion is not None and st["tracking"]["tilt_limited_knots"]:
         warnings.append(tilt_warning(st["tracking"]))
     for w in warnings:
@@ -642,7 +686,9 @@ def write_run(res: CellResult, out_dir: str | os.PathLike, *, world=None, figure
     files["joints"] = _write_joints(out / "joints.csv", res)
     files["joints_info"] = side_path(files["joints"])
     files["tracking"] = _write_tracking(out / "tracking.csv", res.tracking)
-    files["bead"] = res.bead.to_json(out / "bead.json")
+    # the bead's figures and what a user must know about how it was laid
+    files["bead"] = write_json(out / "bead.json", {**res.bead.to_dict(),
+                                                   "warnings": list(res.warnings)})
     files["droplets"] = write_droplets_csv(out / "droplets.csv", res.deposit.points_mm,
                                            res.deposit.land_times_s)
     if replay:
@@ -773,10 +819,54 @@ def run_cell(settings: RunSettings, out_dir: str | os.PathLike, *, gui: bool = F
     return dataclasses.replace(res, out_dir=out, files={k: out / p.name for k, p in files.items()})
 
 
-def _default_urdf():
-    from .arm import DEFAULT_URDF
+CHATTER_FRACTION = 0.05
+"""Measured TCP speed off the plan by more than this fraction of the plan's top speed: a warning
+(servo chatter, or motors that cannot follow)."""
 
-    return DEFAULT_URDF
+
+def _warnings(settings: RunSettings, planned_s: float, planned_peaks, jt, clearance, log,
+              deposit, demand) -> list[str]:
+    """One line per thing a user must know about a finished cycle: re-timing (the joint limit
+    that needed it), clearances under the warning distance, the TCP speed off the plan (servo
+    chatter, or motors at their torque limits: named), pump saturation."""
+    from .execute import SPEED_WINDOW_S
+
+    out = []
+    motors = demand.warnings(jt.joint_names)
+    if jt.slowed and planned_peaks is not None:
+        j, kind = planned_peaks.worst
+        ratio = (planned_peaks.velocity_ratio if kind == "velocity"
+                 else planned_peaks.acceleration_ratio)[j]
+        out.append(f"re-timed: the plan broke the joint limits (joint '{jt.joint_names[j]}' "
+                   f"at {100 * ratio:.0f} % of its {kind} limit); re-timed within every "
+                   f"limit: {planned_s:.3f} s -> {jt.duration:.3f} s ({jt.slowdown:.3f}x)")
+    elif jt.slowed:
+        out.append(f"re-timed: the joints' velocity limits slowed the plan by {jt.slowdown:.3f}x "
+                   f"(planned {planned_s:.3f} s, executed {jt.duration:.3f} s)")
+    if clearance is not None:
+        out += clearance.warnings()
+    dev = log.speed_deviation
+    if dev.size and dev.max() > CHATTER_FRACTION:
+        k = int(np.argmax(dev))
+        often = float(np.mean(dev > CHATTER_FRACTION))
+        # off the plan most of the time: the servos shake; at moments: look at the motors
+        why = ("motors at their torque limits (below)" if motors and often < 0.1 else
+               "servo chatter: try other servo gains (robot.position_gain_1_s, "
+               "robot.velocity_gain)")
+        out.append(f"TCP speed: the measured TCP speed is off the plan by up to "
+                   f"{100 * dev[k]:.0f} % of its top speed at t = {log.t_s[k]:.3f} s "
+                   f"({100 * often:.1f} % of the time over "
+                   f"{100 * CHATTER_FRACTION:.0f} %, speeds averaged over "
+                   f"{1000 * SPEED_WINDOW_S:.0f} ms): {why}")
+    out += motors
+    if deposit.underdosed_length_mm > 0:
+        g, short = settings.glue, deposit.missing_volume_mm3
+        out.append(f"pump saturated: speed-synchronised flow held at its cap "
+                   f"({g.max_flow_factor:g}x nominal, above "
+                   f"{g.max_flow_factor * settings.speed_mm_s:g} mm/s) over "
+                   f"{deposit.underdosed_length_mm:.1f} mm of the path: {short:.1f} mm³ of "
+                   f"glue short ({100 * short / (deposit.emitted_volume_mm3 + short):.1f} %)")
+    return out
 
 
 def _knot_error(knots_belt: np.ndarray, truth_belt: np.ndarray) -> dict:
@@ -849,6 +939,10 @@ def _headline(st: dict) -> dict:
     h["acceleration_step_max_mm_s2"] = st["plan"]["acceleration_step_max_mm_s2"]
     h["tracking_error_mean_mm"] = st["execute"]["error_mean_mm"]
     h["tracking_error_max_mm"] = st["execute"]["error_max_mm"]
+    h["tcp_speed_error_max"] = st["execute"]["speed_error_max"]  # fraction of the plan's top
+    if "collisions" in st:  # None: nothing came within the warning distance
+        found = [v["mm"] for v in st["collisions"]["min_clearance_mm"].values() if v["mm"] is not None]
+        h["clearance_min_mm"] = min(found) if found else None
     bead = st["bead"]
     h["bead_reference"] = bead["reference"]
     h["coverage"] = bead["coverage"]
@@ -887,7 +981,8 @@ def _write_report(out: Path, res: CellResult, frames: dict, files: dict, timings
     lines += [f"**Warning:** {w}" for w in res.warnings] + ([""] if res.warnings else [])
     lines += ["| headline | value |", "| --- | --- |"]
     for k, v in res.summary.items():
-        lines.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |")
+        lines.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else
+                     f"| {k} | {'-' if v is None else v} |")
     lines += ["", "## Joints", "", _joint_table(res.stages["ik"]["joints"])]
     if timings:
         lines += ["", "| stage | wall time [s] |", "| --- | --- |"]

@@ -187,7 +187,15 @@ class _Job:
 def _prepare(job: _Job) -> dict:
     """Part k from its sole to its joint trajectory: scan through the belt's motion so far,
     perception, plan, schedule at the station, IK. Returns what execution needs."""
-    from .cellrun import _Stages, stage_ik, stage_ik_tracking, stage_knots, stage_plan, stage_sole
+    from .cellrun import (
+        _scene_of,
+        _Stages,
+        stage_ik,
+        stage_ik_tracking,
+        stage_knots,
+        stage_plan,
+        stage_sole,
+    )
     from .conveyor import Conveyor, SolePose
     from .scanner import scan_body
     from .world import World
@@ -231,7 +239,8 @@ def _prepare(job: _Job) -> dict:
                 t_dec = belt_cfg.time_at(enc_st - 0.5 * belt_cfg.stop_loss_mm)
                 arrive = t_dec + belt_cfg.ramp_s
                 start = max(arrive, ready, arm_ready)
-                arm, traj, jt, _ = stage_ik(world, run, traj, knots_world, (body, belt.body))
+                arm, traj, jt, *_ = stage_ik(world, run, traj, knots_world,
+                                             *_scene_of(belt, body, sole, pose))
                 stop = (t_dec, start - arrive + jt.duration)
                 wait = (arrive, start)
             else:
@@ -241,8 +250,8 @@ def _prepare(job: _Job) -> dict:
                                                        arm_ready, ls.transit_s)
                 cyc = plan_tracking(run, traj, enc_st, knots_world, rng=rng_belt,
                                     start_encoder_mm=e_start)
-                arm, jt = stage_ik_tracking(world, cyc.settings, traj, cyc.trajectory, cyc.knots,
-                                            (body, belt.body))
+                arm, jt, *_ = stage_ik_tracking(world, cyc.settings, traj, cyc.trajectory,
+                                                cyc.knots, *_scene_of(belt, body, sole, pose))
                 check_not_retimed(jt)
                 motion, tracked = cyc.motion, cyc.summary()
     times = PartTimes((t_scan0, t_scan1), (t_scan1, ready), wait, (start, start + jt.duration),
@@ -312,7 +321,7 @@ def _execute(prep: dict, part_dir: str) -> dict:
         write_run,
     )
     from .conveyor import Conveyor
-    from .station import load_station
+    from .station import load_profile
     from .world import World
 
     wall0 = time.perf_counter()
@@ -323,8 +332,7 @@ def _execute(prep: dict, part_dir: str) -> dict:
         belt = Conveyor(world, run.conveyor)
         body = belt.place(sole, pose)
         belt.move_to(run.layout.station_x_mm - pose.x_mm)
-        arm = load_station(world, run.layout, run.robot.urdf or _default_urdf(),
-                           run.robot.tool_link, home_rad=run.robot.home_rad)
+        arm = load_profile(world, run.robot, run.layout)
         for other in (body, belt.body):
             world.disable_collisions(arm.body, other)
         traj = prep["traj"]
@@ -335,7 +343,7 @@ def _execute(prep: dict, part_dir: str) -> dict:
                 log, deposit = execute_tracking(world, run, arm, jt, traj.arc_length(), belt,
                                                 motion, [body], rng_glue)
             else:
-                log, deposit = stage_execute(world, run, arm, jt, traj.arc_length(), [body],
+                log, deposit, _ = stage_execute(world, run, arm, jt, traj.arc_length(), [body],
                                              rng_glue)
         with stage("bead"):
             report, path_sole, reference = stage_bead(run, sole, pose, deposit,
@@ -370,13 +378,6 @@ def _execute(prep: dict, part_dir: str) -> dict:
             "wall_s": time.perf_counter() - wall0}
 
 
-def _default_urdf():
-    from .arm import DEFAULT_URDF
-
-    return DEFAULT_URDF
-
-
-# -- the driver ------------------------------------------------------------------------------------
 def _part_run(settings: LineSettings, k: int, meshes: list[Path]) -> RunSettings:
     seed = int(np.random.SeedSequence(settings.seed, spawn_key=(k,)).generate_state(1)[0] >> 1)
     mesh = str(meshes[k % len(meshes)]) if meshes else None

@@ -181,11 +181,12 @@ class NozzleFrames:
 
 def nozzle_frames(normals, tangents, s_mm, *, loop_mm: float | None = None,
                   tilt_deg: float = 0.0, lead_deg: float = 0.0, smoothing_mm: float = 0.0,
-                  reference=(1.0, 0.0, 0.0)) -> NozzleFrames:
+                  max_tilt_deg: float = 90.0, reference=(1.0, 0.0, 0.0)) -> NozzleFrames:
     """The nozzle's rotation along a path from the knots' frames, C2 in arc length.
 
     The knot normals and tangents are averaged along the path (:func:`smooth_along`,
-    ``smoothing_mm``), turned into one frame per knot (:func:`knot_frames`) and splined.
+    ``smoothing_mm``), leaned back to at most ``max_tilt_deg`` from the frame's +z
+    (:func:`cap_tilt`), turned into one frame per knot (:func:`knot_frames`) and splined.
 
     Args:
         normals, tangents: (n, 3) at the knots.
@@ -195,10 +196,33 @@ def nozzle_frames(normals, tangents, s_mm, *, loop_mm: float | None = None,
         smoothing_mm: sigma of the Gaussian the normals and tangents are averaged with, mm.
     """
     s = check_array(s_mm, "s_mm", (None,), min_rows=2)
-    nrm = smooth_along(normals, s, smoothing_mm, loop_mm=loop_mm)
+    nrm = cap_tilt(smooth_along(normals, s, smoothing_mm, loop_mm=loop_mm), max_tilt_deg)
     tan = smooth_along(tangents, s, smoothing_mm, loop_mm=loop_mm)
     frames = knot_frames(nrm, tan, tilt_deg=tilt_deg, lead_deg=lead_deg, reference=reference)
     return NozzleFrames(s, frames, loop_mm)
+
+
+def cap_tilt(normals, max_tilt_deg: float) -> np.ndarray:
+    """(n, 3) unit normals turned toward +z (in their vertical plane) where they lean more than
+    ``max_tilt_deg`` from it; the others unchanged.
+
+    A dispensing nozzle follows the surface normal only so far: on a steep toe (the knots of
+    random soles lean up to 45 deg) a wrist that followed it would dip into the belt or the sole.
+    """
+    check_number(max_tilt_deg, "max_tilt_deg", low=0.0, high=90.0)
+    n = np.asarray(normals, dtype=float)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    cap = np.radians(max_tilt_deg)
+    over = n[:, 2] < np.cos(cap)
+    if not over.any():
+        return n
+    h = n[over].copy()
+    h[:, 2] = 0.0
+    length = np.linalg.norm(h, axis=1, keepdims=True)
+    h = np.divide(h, length, out=np.zeros_like(h), where=length > 0)
+    out = n.copy()
+    out[over] = np.sin(cap) * h + np.cos(cap) * np.array([0.0, 0.0, 1.0])
+    return out
 
 
 _GAUSS8 = np.polynomial.legendre.leggauss(8)

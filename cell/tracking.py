@@ -91,7 +91,8 @@ class TrackingSettings:
     # its velocity limits at the station and 1.7-5.0x on the belt at 100 mm/s (the sole drifts
     # toward the wrist's singularity downstream). At 15 deg the same parts need 0.55-0.78x on the
     # belt; flat soles (at most 13 deg) are not touched (measured on the line's seeds 0 and 3
-    # with unsmoothed frames; with the C2 nozzle frames, the EU 46 sole: 1.70x, 4.16x, 0.46x).
+    # on arm6 with unsmoothed frames; on the Indy7 with joints.max_tilt_deg = 20, the EU 46
+    # sole needs 0.83x on the belt without this cap, 0.52x with it: a margin for the belt).
     max_tilt_deg: float = 15.0
 
     def __post_init__(self):
@@ -333,11 +334,9 @@ def probe_window(settings, y_mm, z_mm: float, x_from_mm: float,
 
 
 def _station_arm(world, layout, robot):
-    from .cellrun import _default_urdf
-    from .station import load_station
+    from .station import load_profile
 
-    return load_station(world, layout, robot.urdf or _default_urdf(), robot.tool_link,
-                        home_rad=robot.home_rad)
+    return load_profile(world, robot, layout)
 
 
 @functools.lru_cache(maxsize=32)
@@ -572,7 +571,7 @@ def check_not_retimed(joints) -> None:
     if joints.slowed:
         raise LimitError(f"the tracked path needs the joints {joints.slowdown:.2f}x faster than "
                          "their limits allow; glue slower (--speed), run the belt slower or "
-                         "lean the nozzle less (--max-tilt)", "speed_mm_s", joints.slowdown)
+                         "lean the nozzle less (--tracking-max-tilt)", "speed_mm_s", joints.slowdown)
 
 
 def _dispenser_class():

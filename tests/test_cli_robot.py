@@ -13,7 +13,7 @@ from robot_cases import KUKA, rim_loop, sample_loop
 from cell.cli import main
 from cell.io import read_csv
 
-JOINTS = [f"joint{k}" for k in range(1, 7)]
+JOINTS = [f"joint{k}" for k in range(6)]  # the Indy7's names
 
 
 def _write_inputs(tmp_path, n_knots=43, speed=200.0, accel=2000.0):
@@ -43,7 +43,7 @@ def _write_plan(tmp_path, n_knots=43, speed=50.0):
 
 def _held(cols, limit_acc=10.0):
     """Peak |velocity| / limit and |acceleration| / limit over the CSV's joints."""
-    vel = np.array([2.617993878] * 2 + [3.141592654] * 4)
+    vel = np.array([2.617993878] * 3 + [3.141592654] * 3)  # the Indy7: 150 and 180 deg/s
     v = max(np.abs(cols[f"{n}_rad_s"]).max() / vel[k] for k, n in enumerate(JOINTS))
     a = max(np.abs(cols[f"{n}_rad_s2"]).max() / limit_acc for n in JOINTS)
     return v, a
@@ -63,7 +63,7 @@ def test_cli_robot_writes_joints_and_prints_tracking(tmp_path, capsys):
     np.testing.assert_allclose(cols["t_s"], t, atol=1e-9)  # within the limits: timing kept
     assert max(_held(cols)) <= 1.0
     side = json.loads(out.with_suffix(".json").read_text())
-    assert side["robot"] == "solecell_arm6" and side["tool_link"] == "tcp"
+    assert side["robot"] == "solecell_indy7" and side["tool_link"] == "tcp"
     assert side["frame"] == "world" and side["input_frame"] == "sole"
     assert side["base_position_mm"] == [620.0, -450.0, 0.0] and side["joint_names"] == JOINTS
     assert main(args) == 2  # no overwrite without --force
@@ -80,7 +80,7 @@ def test_cli_robot_retimes_a_trajectory_the_joints_cannot_follow(tmp_path, capsy
     cols = read_csv(out)
     v, a = _held(cols)
     assert v <= 1.0 and a <= 1.0 + 1e-6 and a > 0.95  # every limit held, the binding one used
-    assert cols["t_s"][-1] > 1.2 * t[-1]
+    assert cols["t_s"][-1] > 1.1 * t[-1]  # 1.17x longer on the Indy7
     assert f"-> {cols['t_s'][-1]:.3f} s" in text  # the new cycle time is reported
     speed = np.linalg.norm(np.diff(np.column_stack([cols[f"{n}_rad"] for n in JOINTS]), axis=0),
                            axis=1)

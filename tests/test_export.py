@@ -86,7 +86,7 @@ def test_flow_command_is_the_dispensers_rule(world, mode):
 
 
 def test_robot_name_is_the_urdfs():
-    assert robot_name(urdf_path("arm6.urdf")) == "solecell_arm6"
+    assert robot_name(urdf_path("indy7.urdf")) == "solecell_indy7"
     with pytest.raises(InputError, match="cannot read the URDF"):
         robot_name("/no/such.urdf")
 

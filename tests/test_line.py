@@ -99,13 +99,11 @@ def test_tracking_never_stops_the_belt_and_is_faster(lines):
     assert track["offset_abs_mean_mm"] <= 0.3
     assert track["parts_per_hour"] > stop["parts_per_hour"]
     # the arm kept up on the moving belt without re-timing (a tracked cycle cannot wait), the
-    # cupped sole's too (part 1, EU 36), its nozzle's tilt limited (the report says so); glued
-    # stop-and-go with the nozzle normal to its lip, the same part is re-timed
+    # cupped sole's too (part 1, EU 36), its nozzle's tilt limited (the report says so)
     parts = lines("tracking").parts
     assert all(p["slowdown"] == 1.0 for p in parts)
     assert [bool(p["warnings"]) for p in parts] == [False, True]
     assert "tilt across the path was limited" in parts[1]["warnings"][0]
-    assert lines("stop-and-go").parts[1]["slowdown"] > 1.0
     assert track["robot_utilisation"] > stop["robot_utilisation"]
     # a tracked part's replay carries the belt's motion (the sole rides on); a stopped one not
     html = {m: (lines(m).out_dir / "parts" / "part-01" / "replay.html").read_text()

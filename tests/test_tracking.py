@@ -341,7 +341,7 @@ def _joint_speed_needed(settings, traj, knots, moving=None) -> float:
         u = traj.law.param(np.clip(t - moving.motion.sync_s, 0.0, traj.duration))[0]
         pos = moving.sample(t)[0]
     with World() as w:
-        arm, frames = _arm_and_frames(w, settings, traj, knots, ())
+        arm, frames, _ = _arm_and_frames(w, settings, traj, knots, (), None)
         rot = frames(path_arc_length(traj.spline, u))
         tcp = offset_along_tool(pos, rot, settings.standoff_mm)
         return solve_ik(arm, tcp, rot, t_s=t, slow_down=False).velocity_ratio
@@ -351,7 +351,9 @@ def _joint_speed_needed(settings, traj, knots, moving=None) -> float:
 def test_a_cupped_sole_is_tracked_within_the_joint_limits_once_its_tilt_is_limited():
     """The line's failure (seed 0, part 3): a cupped EU 46 sole's glue path runs on the lip's
     inner slope, ~42 deg off vertical; a nozzle normal to it needs the joints faster than their
-    limits at the station and far more on the belt, where the cycle cannot be slowed down."""
+    limits at the station and far more on the belt, where the cycle cannot be slowed down. The
+    nozzle's lean capped at 20 deg (``joints.max_tilt_deg``) brings it within them; tracking's
+    cap across the path (``tracking.max_tilt_deg``, 15 deg) leaves the belt a margin."""
     import dataclasses
 
     from cell.cellrun import RunSettings, stage_plan
@@ -367,16 +369,23 @@ def test_a_cupped_sole_is_tracked_within_the_joint_limits_once_its_tilt_is_limit
     knots = resample_knots(Rim(sole.glue_path + at, sole.glue_normal,
                                np.ones(len(sole.glue_path), bool), margin_mm=3.0), s.n_knots)
     traj = stage_plan(s, knots.positions)
-    need = {"station": _joint_speed_needed(s, traj, knots)}  # stop-and-go: re-timed by this
-    for cap in (90.0, 15.0):
-        run = dataclasses.replace(s, tracking=TrackingSettings(max_tilt_deg=cap))
+    # the nozzle normal to the surface (both caps off), #10's cap of the nozzle's lean (20 deg
+    # from vertical, any direction, all modes) and tracking's own (15 deg across the path)
+    need = {}
+    for joints_cap, track_cap in ((90.0, 90.0), (20.0, 90.0), (20.0, 15.0)):
+        run = dataclasses.replace(s, joints=dataclasses.replace(s.joints, max_tilt_deg=joints_cap),
+                                  tracking=TrackingSettings(max_tilt_deg=track_cap))
         cyc = plan_tracking(run, traj, s.layout.station_x_mm, knots, rng=np.random.default_rng(0))
-        assert cyc.tilt_limited == (knots.n if cap < 90 else 0)
-        need[cap] = _joint_speed_needed(cyc.settings, traj, cyc.knots, cyc.trajectory)
-    print(f"\ncupped EU 46 sole, joint speed needed / limits: station {need['station']:.2f}, "
-          f"tracked {need[90.0]:.2f}, tracked with the tilt limited to 15 deg {need[15.0]:.2f}")
-    assert need["station"] > 1.0 and need[90.0] > 2 * need["station"]  # the failure
-    assert need[15.0] < 0.8  # the fix, with margin
+        assert cyc.tilt_limited == (knots.n if track_cap < 90 else 0)
+        need["station", joints_cap] = _joint_speed_needed(run, traj, knots)  # stop-and-go
+        need[joints_cap, track_cap] = _joint_speed_needed(cyc.settings, traj, cyc.knots,
+                                                          cyc.trajectory)
+    print("\ncupped EU 46 sole, joint speed needed / limits: " + ", ".join(
+        f"{k}: {v:.2f}" for k, v in need.items()))
+    # the nozzle normal to the lip: faster than the limits at the station, far more on the belt
+    assert need["station", 90.0] > 1.0 and need[90.0, 90.0] > 2 * need["station", 90.0]
+    assert need[20.0, 90.0] < 0.95  # the lean capped in every mode: within the limits
+    assert need[20.0, 15.0] < 0.7 * need[20.0, 90.0]  # tracking's own cap: the belt's margin
 
 
 @pytest.mark.slow

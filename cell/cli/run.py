@@ -5,6 +5,7 @@ from __future__ import annotations
 from ._common import (
     add_setting_options,
     apply_setting_options,
+    finite_float,
     nonnegative_float,
     option_for,
     positive_float,
@@ -59,7 +60,30 @@ def options() -> dict:
                        dict(type=nonnegative_float, metavar="MM")),
         "--urdf": ("robot.urdf", "another arm URDF (with --tool-link); none = the built-in arm",
                    dict(metavar="PATH")),
-        "--tool-link": ("robot.tool_link", "the URDF's TCP link", dict(metavar="NAME")),
+        "--tool-link": ("robot.tool_link", "the URDF link the tool is on", dict(metavar="NAME")),
+        "--tcp-offset": ("robot.tcp_offset_mm", "the nozzle tip in the tool link's frame [mm]",
+                         dict(nargs=3, type=finite_float, metavar=("X", "Y", "Z"))),
+        "--tcp-rpy": ("robot.tcp_rpy_deg", "the nozzle frame's roll, pitch, yaw in the tool "
+                      "link's frame [deg]", dict(nargs=3, type=finite_float,
+                                                 metavar=("R", "P", "Y"))),
+        "--home": ("robot.home_rad", "the start configuration [rad], base joint first; none = "
+                   "searched along the path", dict(nargs="+", type=finite_float, metavar="Q")),
+        "--position-gain": ("robot.position_gain_1_s", "servo position gain [1/s]",
+                            dict(type=positive_float, metavar="PER_S")),
+        "--velocity-gain": ("robot.velocity_gain", "servo velocity gain 0..1",
+                            dict(type=unit_float)),
+        "--joint-accel": ("robot.joint_acceleration_limit_rad_s2", "joint acceleration limits "
+                          "[rad/s^2], one per joint; none = 10 each",
+                          dict(nargs="+", type=positive_float, metavar="A")),
+        "--base-position": ("layout.base_position_mm", "the arm base's origin, world frame [mm]",
+                            dict(nargs=3, type=finite_float, metavar=("X", "Y", "Z"))),
+        "--base-quat": ("layout.base_orientation_xyzw", "the arm base's orientation, world frame "
+                        "(quaternion x y z w)", dict(nargs=4, type=finite_float,
+                                                     metavar=("X", "Y", "Z", "W"))),
+        "--collisions": ("collisions.enabled", "check the arm's path for collisions before "
+                         "execution", {}),
+        "--clearance-warn": ("collisions.warn_clearance_mm", "warn for a clearance under this "
+                             "[mm]", dict(type=positive_float, metavar="MM")),
         "--mode": ("mode", "stop the belt at the station, or glue on the moving belt",
                    dict(choices=MODES)),
         "--belt-speed": ("conveyor.speed_mm_s", "belt speed [mm/s] (scan, and tracking)",
@@ -69,13 +93,16 @@ def options() -> dict:
         "--feedforward": ("tracking.feedforward", "compensate the encoder's latency with its "
                           "velocity (tracking mode)", {}),
         "--belt-jitter": ("tracking.belt_jitter", "the belt's speed jitters while tracked", {}),
-        "--max-tilt": ("tracking.max_tilt_deg", "tracking: the nozzle leans at most this far "
-                       "from vertical across the path [deg]", dict(metavar="DEG")),
+        "--tracking-max-tilt": ("tracking.max_tilt_deg", "tracking: the nozzle leans at most "
+                                "this far from vertical across the path [deg]",
+                                dict(metavar="DEG")),
         "--joint-limits": ("joints.on_limit", "a plan breaking a joint limit is re-timed within "
                            "every limit or the run stops", dict(choices=JOINT_LIMIT_ACTIONS)),
         "--normal-smoothing": ("joints.normal_smoothing_mm", "sigma of the knot normals' "
                                "smoothing along the loop [mm]",
                                dict(type=nonnegative_float, metavar="MM")),
+        "--max-tilt": ("joints.max_tilt_deg", "the most the nozzle leans from vertical [deg]",
+                       dict(type=nonnegative_float, metavar="DEG")),
     }
 
 
