@@ -181,6 +181,10 @@ class GlueConfig:
         return self.preset == "ideal"
 
     def __post_init__(self):
+        for name, value in vars(self).items():  # True is an int: 1 mm^3/s would pass
+            if isinstance(value, bool):
+                raise LimitError(f"GlueConfig.{name} must be a number, got {value!r}", name=name,
+                                 value=None)
         for name in ("flow_mm3_s", "droplet_volume_mm3", "exit_speed_mm_s", "nominal_speed_mm_s",
                      "max_flight_s"):
             value = getattr(self, name)
@@ -495,6 +499,16 @@ class Dispenser:
         SimulationError: the particle budget is exceeded (when ``duration_s`` is given).
     """
 
+    # one row per droplet ever emitted (set by _alloc, grown by doubling)
+    _pos: np.ndarray
+    _vel: np.ndarray
+    _local: np.ndarray
+    _t_pos: np.ndarray
+    _t_emit: np.ndarray
+    _t_land: np.ndarray
+    _state: np.ndarray
+    _body: np.ndarray
+
     def __init__(self, world: World, config: GlueConfig, *, target_bodies: Sequence[int],
                  rng: np.random.Generator, duration_s: float | None = None,
                  path_length_mm: float | None = None,
@@ -561,7 +575,7 @@ class Dispenser:
     # -- storage: one row per droplet ever emitted, grown by doubling ------------------------
     def _alloc(self, capacity: int) -> None:
         old = getattr(self, "_pos", None)
-        new = {"_pos": np.empty((capacity, 3)), "_vel": np.empty((capacity, 3)),
+        new: dict[str, np.ndarray] = {"_pos": np.empty((capacity, 3)), "_vel": np.empty((capacity, 3)),
                "_local": np.zeros((capacity, 3)), "_t_pos": np.empty(capacity),
                "_t_emit": np.empty(capacity), "_t_land": np.zeros(capacity),
                "_state": np.full(capacity, _FLYING, dtype=np.int8),

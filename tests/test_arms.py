@@ -27,7 +27,7 @@ QUICK = RunSettings(scanner=ScannerConfig(spacing_mm=0.5, rate_hz=250.0))
 def test_warnings_name_retiming_clearance_speed_torque_and_pump_saturation():
     from types import SimpleNamespace as NS
 
-    from cell.cellrun import _warnings
+    from cell.cellrun import _cycle_warnings as _warnings
     from cell.collisions import Clearance
     from cell.execute import TorqueDemand, TrackingLog
 

@@ -169,11 +169,13 @@ def _ik_grid(path):
 
 def run(args) -> int:
     import dataclasses
+    import sys
 
     import numpy as np
 
     from ..arm import DEFAULT_URDF, check_reach
     from ..cellrun import RunSettings
+    from ..checks import check_increasing
     from ..errors import InputError, OutputExistsError, ReachError
     from ..execute import execute
     from ..export import (
@@ -193,7 +195,9 @@ def run(args) -> int:
         sampled_path,
         solve_joint_path,
     )
+    from ..limits import MAX_SAMPLES, check_cycle
     from ..planner import sample_times
+    from ..plausible import check_path_on_knots
     from ..station import load_profile
     from ..timing import Limits, PhasePlane, UniformScale, phase_plane
     from ..toolframes import nozzle_down, nozzle_frames, offset_along_tool, path_arc_length
@@ -216,6 +220,14 @@ def run(args) -> int:
     cols = read_csv(traj_path, ("t_s", "x_mm", "y_mm", "z_mm"))
     t = cols["t_s"]
     pos = np.column_stack([cols["x_mm"], cols["y_mm"], cols["z_mm"]])
+    if len(t) > MAX_SAMPLES:
+        raise InputError(f"{traj_path}: {len(t)} samples; at most {MAX_SAMPLES:.0e} "
+                         "(cell.limits.MAX_SAMPLES)")
+    try:
+        check_increasing(t, "t_s")
+    except InputError as exc:
+        raise InputError(f"{traj_path}: {exc}") from None
+    check_cycle(float(t[-1] - t[0]), "t_s")
     vel = (np.column_stack([cols[c] for c in ("vx_mm_s", "vy_mm_s", "vz_mm_s")])
            if all(c in cols for c in ("vx_mm_s", "vy_mm_s", "vz_mm_s")) else None)
     frame, pos_w = _to_world("TRAJ.csv", traj_path, args.frame, layout, pos)
@@ -242,6 +254,10 @@ def run(args) -> int:
         def rotations(uu):
             return nozzle_down(len(np.atleast_1d(uu)))
 
+    origin = layout.sole_to_world(np.zeros((1, 3)))[0]  # the sole frame's, z = 0 on the belt
+    check_path_on_knots(pos_w - origin, None if knots_w is None else knots_w - origin,
+                        str(traj_path))
+
     def tcp(uu):
         rot = rotations(uu)
         return offset_along_tool(path(uu), rot, standoff), rot
@@ -262,7 +278,7 @@ def run(args) -> int:
         if knots_w is not None:
             check_reach(arm, knots_w, what="knot")
         grid = _ik_grid(path)
-        joints = solve_joint_path(arm, grid, tcp, progress=True,
+        joints = solve_joint_path(arm, grid, tcp, progress=sys.stderr.isatty(),
                                   acceleration_limit=profile.joint_acceleration_limit_rad_s2)
         u = path.params
         given = UniformScale(1.0, float(u[-1]))  # the trajectory's own timing

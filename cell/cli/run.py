@@ -10,6 +10,7 @@ from ._common import (
     option_for,
     positive_float,
     positive_int,
+    show_progress,
     unit_float,
 )
 
@@ -128,6 +129,13 @@ def add_parser(sub) -> None:
                    help="also render the cycle headless into cycle.mp4 (or cycle.gif); needs "
                         "imageio (pip install 'solecell[video]')")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--force", action="store_true",
+                       help="replace --out if it is a run folder (never another folder); the old "
+                            "run stays until the new one is complete")
+    again.add_argument("--resume", action="store_true",
+                       help="if --out holds a complete run of the same settings, do nothing; "
+                            "refuse any other existing --out")
     p.set_defaults(func=run)
 
 
@@ -156,11 +164,38 @@ def run(args) -> int:
     from pathlib import Path
 
     from ..cellrun import run_cell
+    from ..errors import InputError, LimitError
+    from ..limits import check_run
+    from ..runfolder import check_replaceable, why_not_resumable
 
     settings = settings_from_args(args)
     out = Path(args.out) if args.out else Path("runs") / time.strftime("run-%Y%m%d-%H%M%S")
-    print(f"solecell run -> {out}")
-    res = run_cell(settings, out, gui=args.gui, progress=not args.no_progress, video=args.video)
+    if args.resume and (out.exists() or out.is_symlink()):
+        why = why_not_resumable(out, settings)
+        if why:
+            raise InputError(f"cannot resume: {why}; use --force to replace it or another --out")
+        print(f"{out}: a complete run with these settings is there already; nothing to do")
+        return 0
+    check_replaceable(out, args.force)  # everything that can fail at once, before any work
+    try:
+        check_run(settings)
+        if args.gui:
+            from ..world import check_display
+
+            check_display()
+        if args.video:
+            from ..video import check_video
+
+            check_video(args.video)
+        print(f"solecell run -> {out}")
+        res = run_cell(settings, out, gui=args.gui,
+                       progress=show_progress(args), force=args.force,
+                       video=args.video)
+    except LimitError as exc:  # name the option behind the limit
+        flag = option_for(exc.name, options())
+        if flag:
+            exc.args = (f"{flag}: {exc}", *exc.args[1:])
+        raise
     width = max(len(k) for k in res.summary)
     print(f"\n{'stage':<10} {'wall s':>8}")
     for k, v in res.timings_s.items():
