@@ -36,7 +36,7 @@ from .quality import BeadModel
 from .scanner import ScannerConfig
 from .sole import SoleSpec
 from .station import CellLayout
-from .tracking import MODES, TrackingSettings
+from .tracking import MODES, TrackingSettings, tilt_warning
 
 __all__ = ["RunSettings", "CellResult", "STAGES", "stage_sole", "stage_scan", "stage_knots",
            "stage_plan", "stage_ik", "stage_execute", "stage_bead", "simulate", "write_run",
@@ -617,13 +617,13 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
             if settings.mode == "tracking":  # the plan composed with the belt's motion
                 from .tracking import check_not_retimed, plan_tracking
 
-                moving, motion, seeded = plan_tracking(settings, traj, belt.encoder_mm,
-                                                       rng=rng_belt)
-                arm, jt, start, clearance = stage_ik_tracking(world, seeded, traj, moving,
-                                                              knots_world, obstacles, parts)
+                cyc = plan_tracking(settings, traj, belt.encoder_mm, knots_world, rng=rng_belt)
+                arm, jt, start, clearance = stage_ik_tracking(world, cyc.settings, traj,
+                                                              cyc.trajectory, cyc.knots,
+                                                              obstacles, parts)
                 check_not_retimed(jt)
                 planned_peaks = None
-                st["tracking"] = motion.summary()
+                motion, st["tracking"] = cyc.motion, cyc.summary()
             else:
                 arm, traj, jt, planned_peaks, start, clearance = stage_ik(
                     world, settings, traj, knots_world, obstacles, parts)
@@ -673,6 +673,8 @@ def simulate(settings: RunSettings, world, *, also_knots: tuple[int, ...] = (),
     warnings = list(stage.warnings) + _cycle_warnings(settings, st["plan"]["duration_s"],
                                                       planned_peaks, jt, clearance, log, deposit,
                                                       demand)
+    if motion is not None and st["tracking"]["tilt_limited_knots"]:
+        warnings.append(tilt_warning(st["tracking"]))
     for w in warnings:  # returned to the caller, who shows them (the CLI: one line each)
         logger.info(w)
     return CellResult(settings, sole, pose, scan, knots, knot_sets, traj, jt, log, deposit, report,

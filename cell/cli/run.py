@@ -94,6 +94,9 @@ def options() -> dict:
         "--feedforward": ("tracking.feedforward", "compensate the encoder's latency with its "
                           "velocity (tracking mode)", {}),
         "--belt-jitter": ("tracking.belt_jitter", "the belt's speed jitters while tracked", {}),
+        "--tracking-max-tilt": ("tracking.max_tilt_deg", "tracking: the nozzle leans at most "
+                                "this far from vertical across the path [deg]",
+                                dict(metavar="DEG")),
         "--joint-limits": ("joints.on_limit", "a plan breaking a joint limit is re-timed within "
                            "every limit or the run stops", dict(choices=JOINT_LIMIT_ACTIONS)),
         "--normal-smoothing": ("joints.normal_smoothing_mm", "sigma of the knot normals' "
