@@ -3,7 +3,7 @@
 # on all cores.
 set -euo pipefail
 cd "$(dirname "$0")"
-./setup.sh dev,ray
+./setup.sh dev,ray,video
 .venv/bin/ruff check --quiet .   # lint: one line per finding
 .venv/bin/mypy cell              # types of the library (pyproject.toml's [tool.mypy])
 exec .venv/bin/python -m pytest -m "" -n auto -q "$@"
