@@ -16,13 +16,14 @@ from __future__ import annotations
 import functools
 import logging
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .checks import check_array, check_points, check_unit_quaternion
-from .errors import InputError, ReachError, RobotModelError
+from .errors import CellWarning, InputError, ReachError, RobotModelError
 from .resources import urdf_path
 from .world import World, to_m, to_mm
 
@@ -204,9 +205,10 @@ def _repair_inertia(world: World, body: int, urdf: Path) -> None:
         world.remove(probe)
     names = [world.base_name(body) if k < 0 else world.joint_infos(body)[k].link_name
              for k in sorted(bad)]
-    logger.warning("%s: the URDF inertia of %s is a placeholder (not physical, or one tensor "
-                   "for links of different masses): using the inertia of the collision shapes",
-                   urdf.name, ", ".join(names))
+    # a CellWarning: a run lists it with its result (the torques it reports depend on it)
+    warnings.warn(f"{urdf.name}: the URDF inertia of {', '.join(names)} is a placeholder (not "
+                  "physical, or one tensor for links of different masses): using the inertia of "
+                  "the collision shapes", CellWarning, stacklevel=2)
 
 
 def _make_arm(world, body, urdf, tool_link, base_position_mm, quat, home_rad, tcp) -> Arm:

@@ -898,7 +898,7 @@ def _cycle_warnings(settings: RunSettings, planned_s: float, planned_peaks, jt, 
         ratio = (planned_peaks.velocity_ratio if kind == "velocity"
                  else planned_peaks.acceleration_ratio)[j]
         out.append(f"re-timed: the plan broke the joint limits (joint '{jt.joint_names[j]}' "
-                   f"at {100 * ratio:.0f} % of its {kind} limit); re-timed within every "
+                   f"at {100 * ratio:.1f} % of its {kind} limit); re-timed within every "
                    f"limit: {planned_s:.3f} s -> {jt.duration:.3f} s ({jt.slowdown:.3f}x)")
     elif jt.slowed:
         out.append(f"re-timed: the joints' velocity limits slowed the plan by {jt.slowdown:.3f}x "

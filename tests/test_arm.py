@@ -4,6 +4,7 @@ the stand."""
 from __future__ import annotations
 
 import shutil
+import warnings
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from robot_cases import KUKA, LAYOUT, PANDA, XARM, rim_loop
 from scipy.spatial.transform import Rotation
 
 from cell.arm import DEFAULT_URDF, check_reach, fk, fk_yourdfpy, load_arm, tcp_frame
-from cell.errors import InputError, ReachError, RobotModelError
+from cell.errors import CellWarning, InputError, ReachError, RobotModelError
 from cell.station import CellLayout, load_station
 
 
@@ -77,15 +78,18 @@ def test_urdf_inertia_placeholders_are_replaced_and_real_ones_kept(world):
     # panda: 0.1 kg m^2 on every link whatever its mass
     for urdf, tool, fixed in ((XARM, "link6", ("link2", "link3")),
                               (PANDA, "panda_hand", ("panda_link1", "panda_link7"))):
-        arm = load_arm(world, urdf, tool)
+        with pytest.warns(CellWarning, match=r"URDF inertia of .*placeholder"):  # said, not silent
+            arm = load_arm(world, urdf, tool)
         names = {j.link_name: j.index for j in world.joint_infos(arm.body)}
         for name in fixed:
             mass, moments = world.inertia(arm.body, names[name])
             assert mass > 0 and np.all(moments > 0) and moments.max() < 0.05, name
-    # the Indy7's published tensors and the KUKA's stay as the URDF gives them
-    indy = load_arm(world)
+    # the Indy7's published tensors and the KUKA's stay as the URDF gives them, with nothing said
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CellWarning)
+        indy = load_arm(world)
+        kuka = load_arm(world, KUKA, "lbr_iiwa_link_7")
     assert world.inertia(indy.body, 1)[1].max() == pytest.approx(0.17272, abs=1e-6)  # link2: iyy
-    kuka = load_arm(world, KUKA, "lbr_iiwa_link_7")
     np.testing.assert_allclose(world.inertia(kuka.body, 0)[1], [0.1, 0.09, 0.02], atol=1e-9)
 
 

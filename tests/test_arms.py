@@ -79,7 +79,8 @@ def test_each_arm_runs_the_default_cycle_or_names_the_cause(name, tmp_path):
     # off the plan 0.8 / 0.9 / 1.0 / 0.9 %; before the nozzle's orientation was C2 along the path,
     # the xarm6's and the panda's motors could not follow its corners at the knots
     assert h["tracking_error_max_mm"] <= 0.5 and h["tcp_speed_error_max"] <= 0.02
-    assert all(w.startswith("re-timed:") for w in res.warnings)  # the xarm6: 1.001x
+    # the xarm6: re-timed 1.001x; the xarm6's and the panda's placeholder inertias replaced
+    assert all(w.startswith("re-timed:") or "placeholder" in w for w in res.warnings)
     # every warning is in the report, summary.json and bead.json
     report = (res.out_dir / "report.md").read_text()
     for doc in ("summary.json", "bead.json"):
