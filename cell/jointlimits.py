@@ -84,9 +84,9 @@ class JointMotion:
     max_tilt_deg: float = 20.0
 
     def __post_init__(self):
-        check_choice(self.on_limit, "on_limit", JOINT_LIMIT_ACTIONS)
-        check_number(self.normal_smoothing_mm, "normal_smoothing_mm", low=0.0, high=100.0)
-        check_number(self.max_tilt_deg, "max_tilt_deg", low=0.0, high=90.0)
+        check_choice(self.on_limit, "joints.on_limit", JOINT_LIMIT_ACTIONS)
+        check_number(self.normal_smoothing_mm, "joints.normal_smoothing_mm", low=0.0, high=100.0)
+        check_number(self.max_tilt_deg, "joints.max_tilt_deg", low=0.0, high=90.0)
 
 
 @dataclass(frozen=True, eq=False)

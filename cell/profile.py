@@ -10,13 +10,14 @@ the station's business (:class:`cell.station.CellLayout`).
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 
 from .checks import check_array, check_number
 from .errors import InputError
 
-__all__ = ["RobotProfile", "DEFAULT_JOINT_ACCELERATION_RAD_S2"]
+__all__ = ["RobotProfile", "DEFAULT_JOINT_ACCELERATION_RAD_S2", "urdf_chain"]
 
 DEFAULT_JOINT_ACCELERATION_RAD_S2 = 10.0
 """The acceleration limit of every joint of an arm whose profile gives none, in [rad/s^2].
@@ -92,6 +93,14 @@ class RobotProfile:
             raise InputError("robot.joint_acceleration_limit_rad_s2 must all be > 0")
         check_number(self.position_gain_1_s, "robot.position_gain_1_s", positive=True, high=1000.0)
         check_number(self.velocity_gain, "robot.velocity_gain", low=0.0, high=1.0)
+        # the tool link and the joint counts against the URDF itself, before any stage runs
+        joints = urdf_chain(self.urdf, self.tool_link)
+        for name in ("home_rad", "joint_acceleration_limit_rad_s2"):
+            values = getattr(self, name)
+            if values is not None and len(values) != len(joints):
+                raise InputError(f"robot.{name} has {len(values)} values; the arm has "
+                                 f"{len(joints)} joints from its base to {self.tool_link!r} "
+                                 f"({', '.join(joints)})")
 
     def acceleration_limits_rad_s2(self, dof: int) -> tuple[float, ...]:
         """(dof,) joint acceleration limits in [rad/s^2]: the profile's, or the default.
@@ -106,3 +115,49 @@ class RobotProfile:
             raise InputError(f"robot.joint_acceleration_limit_rad_s2 has {len(limits)} values; "
                              f"the arm has {dof} joints")
         return limits
+
+
+def urdf_chain(urdf: str | None, tool_link: str) -> tuple[str, ...]:
+    """The movable joints of a URDF from its root to ``tool_link``, base first (the joint order
+    of :func:`cell.arm.load_arm`), read from its XML (none: the built-in Indy7).
+
+    Raises:
+        InputError: not a URDF's XML, or no link ``tool_link`` (the message lists its links).
+    """
+    if urdf is None:
+        from .resources import urdf_path
+
+        urdf = os.fspath(urdf_path("indy7.urdf"))  # cell.arm.DEFAULT_URDF
+    st = os.stat(urdf)
+    return _chain(os.path.abspath(urdf), st.st_mtime_ns, st.st_size, tool_link)
+
+
+@functools.lru_cache(maxsize=64)
+def _chain(path: str, mtime_ns: int, size: int, tool_link: str) -> tuple[str, ...]:
+    # xml.etree (the standard library), not yourdfpy: settings stay cheap to check (~1 ms)
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise InputError(f"robot.urdf {path}: not a URDF ({exc})") from None
+    links = [e.get("name") for e in root.iter("link")]
+    if root.tag != "robot" or not links:
+        raise InputError(f"robot.urdf {path}: not a URDF (no <robot> with links)")
+    if tool_link not in links:
+        raise InputError(f"robot.tool_link {tool_link!r}: no such link in {os.path.basename(path)}; "
+                         f"its links are: {', '.join(str(n) for n in links)}")
+    parent: dict[str, tuple[str, str, str]] = {}  # child link -> (joint, type, parent link)
+    for j in root.iter("joint"):
+        child, par = j.find("child"), j.find("parent")
+        if child is not None and par is not None:
+            parent[str(child.get("link"))] = (str(j.get("name")), str(j.get("type")),
+                                              str(par.get("link")))
+    names: list[str] = []
+    link, seen = tool_link, set()
+    while link in parent and link not in seen:
+        seen.add(link)
+        name, kind, link = parent[link]
+        if kind in ("revolute", "continuous", "prismatic"):
+            names.append(name)
+    return tuple(reversed(names))

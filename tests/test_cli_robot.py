@@ -138,5 +138,5 @@ def test_cli_robot_rejects_bad_requests(tmp_path, capsys):
     assert main(["robot", str(traj), "-o", out, "--urdf", KUKA]) == 2
     assert "--urdf needs --tool-link" in capsys.readouterr().err
     assert main(["robot", str(traj), "-o", out, "--urdf", KUKA, "--tool-link", "tcp"]) == 2
-    assert "no link named 'tcp'" in capsys.readouterr().err
+    assert "robot.tool_link 'tcp': no such link in model.urdf" in capsys.readouterr().err
     assert not os.path.exists(out)

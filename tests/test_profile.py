@@ -21,10 +21,44 @@ def test_defaults_are_the_built_in_arm_and_its_servo_model():
     assert p.urdf is None and p.tool_link == "tcp" and p.home_rad is None
     assert (p.position_gain_1_s, p.velocity_gain) == (100.0, 0.6)
     assert p.acceleration_limits_rad_s2(6) == (DEFAULT_JOINT_ACCELERATION_RAD_S2,) * 6 == (10.0,) * 6
-    own = RobotProfile(joint_acceleration_limit_rad_s2=[15, 7.5, 10, 12.5, 15, 20, 20])
+    own = RobotProfile(urdf=KUKA, tool_link="lbr_iiwa_link_7",
+                       joint_acceleration_limit_rad_s2=[15, 7.5, 10, 12.5, 15, 20, 20])
     assert own.acceleration_limits_rad_s2(7) == (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
     with pytest.raises(InputError, match="has 7 values; the arm has 6 joints"):
         own.acceleration_limits_rad_s2(6)
+
+
+def test_the_urdf_is_read_before_any_stage_tool_link_and_joint_counts(tmp_path):
+    from cell.profile import urdf_chain
+
+    assert urdf_chain(None, "tcp") == tuple(f"joint{k}" for k in range(6))  # the Indy7's
+    assert len(urdf_chain(KUKA, "lbr_iiwa_link_7")) == 7
+    assert urdf_chain(KUKA, "lbr_iiwa_link_3") == ("lbr_iiwa_joint_1", "lbr_iiwa_joint_2",
+                                                    "lbr_iiwa_joint_3")
+    with pytest.raises(InputError, match=r"robot.home_rad has 2 values; the arm has 6 joints "
+                                         r"from its base to 'tcp' \(joint0, "):
+        RobotProfile(home_rad=(0.1, 0.2))
+    with pytest.raises(InputError, match=r"robot.joint_acceleration_limit_rad_s2 has 6 values; "
+                                         r"the arm has 7 joints"):
+        RobotProfile(urdf=KUKA, tool_link="lbr_iiwa_link_7", joint_acceleration_limit_rad_s2=[5] * 6)
+    with pytest.raises(InputError, match=r"robot.tool_link 'nosuch': no such link in indy7.urdf; "
+                                         r"its links are: link0, link1"):
+        RobotProfile(tool_link="nosuch")
+    junk = tmp_path / "junk.urdf"
+    junk.write_text("solid not a urdf\n")
+    with pytest.raises(InputError, match="not a URDF"):
+        RobotProfile(urdf=str(junk))
+
+
+def test_run_refuses_a_wrong_home_before_the_first_stage(tmp_path, capsys):
+    from cell.cli import main
+
+    assert main(["run", "--out", str(tmp_path / "r"), "--home", "1", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("solecell run: error: ") and "robot.home_rad has 2 values" in err
+    assert "stage" not in err and list(tmp_path.iterdir()) == []  # refused before any stage
+    assert main(["run", "--out", str(tmp_path / "r"), "--max-tilt", "95"]) == 2
+    assert capsys.readouterr().err.startswith("solecell run: error: --max-tilt: joints.max_tilt_deg")
 
 
 @pytest.mark.parametrize("change, message", [
