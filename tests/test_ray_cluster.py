@@ -163,6 +163,8 @@ def test_a_dataset_on_two_nodes_survives_losing_one(cluster, tmp_path):
     rows = read_index(out)
     assert [r["status"] for r in rows] == ["done"] * N
     assert {r["node_ip"] for r in rows} == {HEAD_IP, WORKER_IP} and len({r["node_id"] for r in rows}) == 2
+    counts = {ip: sum(r["node_ip"] == ip for r in rows) for ip in (HEAD_IP, WORKER_IP)}
+    print(f"samples per node (head {HEAD_IP}, worker {WORKER_IP}): {counts}")  # shown with -s
     # Every sample after the kill, the lost ones Ray ran again included, was made on the head.
     assert all(datetime.datetime.fromisoformat(r["finished_utc"]) < killed
                for r in rows if r["node_ip"] == WORKER_IP)
