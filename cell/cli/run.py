@@ -206,7 +206,8 @@ def run(args) -> int:
         print(f"{k:<10} {v:>8.2f}")
     print()
     for k, v in res.summary.items():
-        print(f"{k:<{width}}  {v:.4g}" if isinstance(v, float) else f"{k:<{width}}  {v}")
+        print(f"{k:<{width}}  {v:.4g}" if isinstance(v, float) else
+              f"{k:<{width}}  {'-' if v is None else v}")  # None: nothing measured (as report.md)
     for w in res.warnings:
         print(f"warning: {w}")
     print(f"\nreport: {out / 'report.md'}")
