@@ -218,6 +218,12 @@ def versus_toppra(knots, repeat):
           f"toppra {n_ok} points {1e3 * t_toppra:.2f} ms / ours {len(law.u) - 1} intervals "
           f"{1e3 * t_ours:.2f} ms = {t_toppra / t_ours:.2f}x (target >= 10x); duration ours / "
           f"toppra 16 k = {law.duration / best:.4f} (target <= 1.01)")
+    # toppra's optimum holds its limits at its grid points only: stretched in time until its
+    # sampled peaks hold them too (velocities scale 1/c, accelerations 1/c^2), it is feasible
+    v16, a16 = toppra_limits(reference)
+    c = max(1.0, v16, float(np.sqrt(a16)))
+    print(f"toppra 16 k stretched {c:.5f}x to hold every limit between its grid points too: "
+          f"{best * c:.4f} s; ours / that = {law.duration / (best * c):.4f}")
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
