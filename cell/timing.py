@@ -26,13 +26,14 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .checks import check_number
-from .errors import InputError, LimitError
+from .errors import CellWarning, InputError, LimitError
 from .spline import CatmullRom, max_speed, real_roots_cubic
 
 if TYPE_CHECKING:
@@ -629,6 +630,8 @@ def phase_plane(spline: CatmullRom, limits: Limits, *, rest: bool = True, grid: 
         raise LimitError(f"the path cannot be traversed near u = {fine.params[j]:.6g} "
                          "(no admissible speed there)")
     t = np.concatenate([[0.0], np.cumsum(2.0 * np.diff(fine.params) / denom)])
-    if stretch > 1.01:
-        logger.warning("phase-plane grid too coarse: slowed by %.4f to hold the limits", stretch)
+    if stretch > 1.01:  # a re-timing: said with the result (a CellWarning), not only logged
+        warnings.warn(f"phase-plane grid too coarse: the law was slowed {stretch:.4f}x to hold "
+                      "the limits between its grid points (a finer grid avoids it: plan's "
+                      "--grid)", CellWarning, stacklevel=2)
     return PhasePlane(fine.params, t, ud, w, stretch)
