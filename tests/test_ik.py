@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from robot_cases import LAYOUT, rim_loop, solved_rim
+from robot_cases import KUKA, LAYOUT, PANDA, XARM, rim_loop, solved_rim
 
 from cell.arm import fk_yourdfpy
 from cell.errors import InputError, OutputExistsError, ReachError
@@ -120,3 +120,30 @@ def test_joint_csv_names_the_urdf_joints_and_no_clobber(station, tmp_path):
     np.testing.assert_allclose(cols[f"{names[5]}_rad_s"], jt.velocities()[:, 5], atol=1e-8)
     with pytest.raises(OutputExistsError):
         jt.to_csv(path)
+
+
+@pytest.mark.parametrize("urdf, tool, offset", [
+    (None, "tcp", (0.0, 0.0, 0.0)), (KUKA, "lbr_iiwa_link_7", (0.0, 0.0, 150.0)),
+    (XARM, "link6", (0.0, 0.0, 100.0)), (PANDA, "panda_hand", (0.0, 0.0, 150.0))])
+def test_batched_fk_is_pybullets_fk(urdf, tool, offset):
+    # the numpy FK behind tcp_residuals against PyBullet's, sample by sample, on a turned base
+    import warnings
+
+    from cell.ik import _Kinematics
+    from cell.station import CellLayout, load_station
+
+    layout = CellLayout(base_position_mm=(800.0, -500.0, 0.0),
+                        base_orientation_xyzw=(0.0, 0.0, 0.3826834, 0.9238795))
+    with World() as w, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # placeholder inertias: not what this test is about
+        arm = load_station(w, layout, urdf, tool, tcp_offset_mm=offset, tcp_rpy_deg=(10, 20, 30))
+        kin = _Kinematics(arm)
+        lo = np.where(np.isfinite(arm.lower_rad), arm.lower_rad, -3.0)
+        hi = np.where(np.isfinite(arm.upper_rad), arm.upper_rad, 3.0)
+        q = np.random.default_rng(0).uniform(lo, hi, size=(300, arm.dof))
+        before = arm.joints()
+        p, r = kin.poses(q)
+        assert np.array_equal(arm.joints(), before)  # the arm is left where it was
+        for k in range(len(q)):
+            pk, rk = kin.pose(q[k])
+            assert np.abs(p[k] - pk).max() < 2e-6 and np.abs(r[k] - rk).max() < 3e-6  # m; 0.3 um seen
