@@ -24,7 +24,6 @@ import argparse
 import dataclasses
 import logging
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +33,7 @@ from cell.errors import CellError
 from cell.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from bench_robot import best_of  # noqa: E402  (this thread's CPU time, best of repeats)
 from robot_cases import arm_profiles  # noqa: E402  (the README's profile of each arm)
 
 ARMS = arm_profiles()  # name -> (RobotProfile, CellLayout)
@@ -94,15 +94,6 @@ def per_arm(name, case, knots):
             b_acc, b_jerk = peaks(before)
             print(f"{'':17s} slerped before  : max |q''| {np.array2string(b_acc, precision=1)}, "
                   f"max jerk {np.array2string(b_jerk, precision=0)}")
-
-
-def best_of(fn, repeat):
-    best, out = np.inf, None
-    for _ in range(repeat):
-        t0 = time.thread_time()
-        out = fn()
-        best = min(best, time.thread_time() - t0)
-    return best, out
 
 
 def versus_toppra(knots, repeat):
@@ -187,7 +178,7 @@ def versus_toppra(knots, repeat):
     grids = (250, 500, 1000, 2000, 4000, 8000)
     results = {}
     for n in grids:
-        wall, tr = best_of(lambda n=n: solve_toppra(n), repeat if n <= 2000 else 1)
+        wall, tr = best_of(repeat if n <= 2000 else 1, lambda n=n: solve_toppra(n))
         results[n] = (wall, tr.duration)
         v, a = toppra_limits(tr)
         print(f"toppra grid {n:6d}: {1e3 * wall:8.2f} ms, duration {tr.duration:.4f} s "
@@ -198,7 +189,7 @@ def versus_toppra(knots, repeat):
     n_ok = within[0] if within else grids[-1]
     ours_ok = None
     for g in ours_grids:
-        wall, law = best_of(lambda g=g: ours(g), repeat)
+        wall, law = best_of(repeat, lambda g=g: ours(g))
         v, a = our_limits(law, paths[g])
         peak = joint_peaks(paths[g], law)
         err = law.duration / best - 1
@@ -210,7 +201,7 @@ def versus_toppra(knots, repeat):
               f"(exact joint peak {peak.ratio:.6f}), stretch {law.stretch:.5f}")
     ours_ok = ours_ok or ours_grids[-1]
     # interleaved repeats: a burst of load hits both alike
-    runs = [(best_of(lambda: ours(ours_ok), 1)[0], best_of(lambda: solve_toppra(n_ok), 1)[0])
+    runs = [(best_of(1, lambda: ours(ours_ok))[0], best_of(1, lambda: solve_toppra(n_ok))[0])
             for _ in range(repeat)]
     t_ours, t_toppra = min(r[0] for r in runs), min(r[1] for r in runs)
     law = ours(ours_ok)

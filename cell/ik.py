@@ -153,14 +153,13 @@ class JointTrajectory:
 
 
 def _joint_motion(kind: str, axis: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) motions of a joint at values q (N,): a turn about ``axis`` (Rodrigues) or, for
-    a prismatic joint, a shift along it (m)."""
+    """(N, 4, 4) motions of a joint at values q (N,): a turn about ``axis`` or, for a prismatic
+    joint, a shift along it (m)."""
     m = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
     if kind == "prismatic":
         m[:, :3, 3] = q[:, None] * axis
-        return m
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    m[:, :3, :3] += np.sin(q)[:, None, None] * k + (1.0 - np.cos(q))[:, None, None] * (k @ k)
+    else:
+        m[:, :3, :3] = Rotation.from_rotvec(q[:, None] * axis).as_matrix()
     return m
 
 
@@ -212,7 +211,7 @@ class _Kinematics:
         """TCP poses at joint values q (N, dof), world frame: ((N, 3) m, (N, 3, 3)), batched.
 
         The chain as PyBullet holds it (link frames at q = 0, joint axes in their child links'
-        frames) composed in numpy: 6 600 samples of the Indy7 in ~14 ms, where :meth:`pose` one
+        frames) composed in numpy: 6 600 samples of the Indy7 in ~12 ms, where :meth:`pose` one
         by one takes ~90 ms (it resets the joints and asks PyBullet for the link state each time).
         """
         if self._chain is None:

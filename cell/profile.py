@@ -17,7 +17,8 @@ from dataclasses import dataclass
 from .checks import check_array, check_number
 from .errors import InputError
 
-__all__ = ["RobotProfile", "DEFAULT_JOINT_ACCELERATION_RAD_S2", "urdf_chain"]
+__all__ = ["RobotProfile", "DEFAULT_JOINT_ACCELERATION_RAD_S2", "urdf_chain", "urdf_tree",
+           "movable_chain"]
 
 DEFAULT_JOINT_ACCELERATION_RAD_S2 = 10.0
 """The acceleration limit of every joint of an arm whose profile gives none, in [rad/s^2].
@@ -128,31 +129,27 @@ def urdf_chain(urdf: str | None, tool_link: str) -> tuple[str, ...]:
         from .resources import urdf_path
 
         urdf = os.fspath(urdf_path("indy7.urdf"))  # cell.arm.DEFAULT_URDF
-    st = os.stat(urdf)
-    return _chain(os.path.abspath(urdf), st.st_mtime_ns, st.st_size, tool_link)
-
-
-@functools.lru_cache(maxsize=64)
-def _chain(path: str, mtime_ns: int, size: int, tool_link: str) -> tuple[str, ...]:
-    # xml.etree (the standard library), not yourdfpy: settings stay cheap to check (~1 ms)
-    import xml.etree.ElementTree as ET
-
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as exc:
-        raise InputError(f"robot.urdf {path}: not a URDF ({exc})") from None
-    links = [e.get("name") for e in root.iter("link")]
-    if root.tag != "robot" or not links:
-        raise InputError(f"robot.urdf {path}: not a URDF (no <robot> with links)")
+    links, parent = urdf_tree(urdf)
     if tool_link not in links:
-        raise InputError(f"robot.tool_link {tool_link!r}: no such link in {os.path.basename(path)}; "
-                         f"its links are: {', '.join(str(n) for n in links)}")
-    parent: dict[str, tuple[str, str, str]] = {}  # child link -> (joint, type, parent link)
-    for j in root.iter("joint"):
-        child, par = j.find("child"), j.find("parent")
-        if child is not None and par is not None:
-            parent[str(child.get("link"))] = (str(j.get("name")), str(j.get("type")),
-                                              str(par.get("link")))
+        raise InputError(f"robot.tool_link {tool_link!r}: no such link in {os.path.basename(urdf)}; "
+                         f"its links are: {', '.join(links)}")
+    return movable_chain(parent, tool_link)
+
+
+def urdf_tree(urdf: str | os.PathLike) -> tuple[tuple[str, ...], dict[str, tuple[str, str, str]]]:
+    """A URDF's link names and ``{child link: (joint name, joint type, parent link)}``, from its
+    XML (read once per file version).
+
+    Raises:
+        InputError: not a URDF's XML.
+    """
+    path = os.path.abspath(urdf)
+    st = os.stat(path)
+    return _tree(path, st.st_mtime_ns, st.st_size)
+
+
+def movable_chain(parent: dict[str, tuple[str, str, str]], tool_link: str) -> tuple[str, ...]:
+    """The movable joints from the root to ``tool_link`` of a :func:`urdf_tree`, base first."""
     names: list[str] = []
     link, seen = tool_link, set()
     while link in parent and link not in seen:
@@ -161,3 +158,24 @@ def _chain(path: str, mtime_ns: int, size: int, tool_link: str) -> tuple[str, ..
         if kind in ("revolute", "continuous", "prismatic"):
             names.append(name)
     return tuple(reversed(names))
+
+
+@functools.lru_cache(maxsize=64)
+def _tree(path: str, mtime_ns: int, size: int):
+    # xml.etree (the standard library), not yourdfpy: settings stay cheap to check (~1 ms)
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise InputError(f"robot.urdf {path}: not a URDF ({exc})") from None
+    links = tuple(str(e.get("name")) for e in root.iter("link"))
+    if root.tag != "robot" or not links:
+        raise InputError(f"robot.urdf {path}: not a URDF (no <robot> with links)")
+    parent: dict[str, tuple[str, str, str]] = {}
+    for j in root.iter("joint"):
+        child, par = j.find("child"), j.find("parent")
+        if child is not None and par is not None:
+            parent[str(child.get("link"))] = (str(j.get("name")), str(j.get("type")),
+                                              str(par.get("link")))
+    return links, parent

@@ -206,18 +206,18 @@ def chain_joints(urdf: str | os.PathLike, tool_link: str) -> tuple[str, ...]:
     Raises:
         RobotModelError: unreadable URDF or no link ``tool_link``.
     """
-    model = _load_urdf(os.fspath(urdf))
-    if tool_link not in model.link_map:
+    from .profile import movable_chain, urdf_tree
+
+    if not Path(urdf).is_file():
+        raise RobotModelError(f"{urdf}: no such URDF file")
+    try:
+        links, parent = urdf_tree(urdf)
+    except InputError as exc:
+        raise RobotModelError(str(exc)) from None
+    if tool_link not in links:
         raise RobotModelError(f"{urdf}: no link named '{tool_link}'; its links are: "
-                              + ", ".join(model.link_map))
-    parent = {j.child: j for j in model.robot.joints}
-    names, link = [], tool_link
-    while link in parent:
-        joint = parent[link]
-        if joint.type in _MOVABLE:
-            names.append(joint.name)
-        link = joint.parent
-    return tuple(reversed(names))
+                              + ", ".join(links))
+    return movable_chain(parent, tool_link)
 
 
 def _base_matrix(scene: ReplayScene) -> np.ndarray:
