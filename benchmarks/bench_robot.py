@@ -11,7 +11,8 @@ against the same FK through :class:`cell.world.World`'s mm-valued methods
 (``set_joint_positions`` + ``link_poses``), times the FK calls a DLS sample makes; and the work
 around the IK, each against the DLS IK's time: the search for the start configuration
 (``cell.startpose``), the collision check of the joint path against the stand, the belt and a
-sole-sized block (``cell.collisions``), and the motor-torque check (``cell.execute``).
+sole-sized block (``cell.collisions``), and the motor-torque check (``cell.execute``); and the
+batched numpy FK of a whole trajectory against PyBullet's FK sample by sample.
 
 Run: ``.venv/bin/python benchmarks/bench_robot.py [--repeat 3]``. Timings on a shared machine are
 noisy: read the ratios, which are measured in the same run (and times are CPU times).
@@ -113,7 +114,18 @@ def main(argv=None) -> int:
               f"({1e6 * (wall_hook - wall_exec) / steps:.1f} us/step for the hook's arguments)")
         print(f"  tracking error mean {log.error_mean_mm:.3f} mm, max {log.error_max_mm:.3f} mm")
         fk_routing(world, arm, pos, rot, t, res["dls"], args.repeat)
+        batched_fk(arm, jt.q_rad, args.repeat)
     return 0
+
+
+def batched_fk(arm, q, repeat):
+    """FK of a whole joint trajectory: batched in numpy (what ``tcp_residuals`` checks every
+    controller sample with) against PyBullet's FK sample by sample."""
+    kin = _Kinematics(arm)
+    loop, _ = best_of(repeat, lambda: [kin.pose(x) for x in q])
+    batch, _ = best_of(repeat, lambda: kin.poses(q))
+    print(f"FK of {len(q)} samples: PyBullet one by one {1e3 * loop:.1f} ms, batched numpy "
+          f"{1e3 * batch:.1f} ms ({loop / batch:.1f}x faster)")
 
 
 def fk_routing(world, arm, pos, rot, t, ik_wall, repeat, calls=20000):
