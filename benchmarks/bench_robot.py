@@ -11,8 +11,11 @@ against the same FK through :class:`cell.world.World`'s mm-valued methods
 (``set_joint_positions`` + ``link_poses``), times the FK calls a DLS sample makes; and the work
 around the IK, each against the DLS IK's time: the search for the start configuration
 (``cell.startpose``), the collision check of the joint path against the stand, the belt and a
-sole-sized block (``cell.collisions``), and the motor-torque check (``cell.execute``); and the
-batched numpy FK of a whole trajectory against PyBullet's FK sample by sample.
+sole-sized block (``cell.collisions``), and the motor-torque check (``cell.execute``); the
+batched numpy FK of a whole trajectory against PyBullet's FK sample by sample; and the joint
+path's IK on a 2 000-interval grid (``cell.jointlimits.solve_joint_path``) as it runs (every
+``COARSE_STEP``-th point in order, then every point at once by the batched DLS) against every
+point in order (``COARSE_STEP = 1``).
 
 Run: ``.venv/bin/python benchmarks/bench_robot.py [--repeat 3]``. Timings on a shared machine are
 noisy: read the ratios, which are measured in the same run (and times are CPU times).
@@ -115,7 +118,32 @@ def main(argv=None) -> int:
         print(f"  tracking error mean {log.error_mean_mm:.3f} mm, max {log.error_max_mm:.3f} mm")
         fk_routing(world, arm, pos, rot, t, res["dls"], args.repeat)
         batched_fk(arm, jt.q_rad, args.repeat)
+        grid_ik(arm, pos, rot, q0, args.repeat)
     return 0
+
+
+def grid_ik(arm, pos, rot, q0, repeat):
+    """The joint path's IK on a 2 000-interval grid of the task: as it runs against every point
+    solved in order."""
+    from cell import jointlimits
+
+    u = np.linspace(0.0, 1.0, 2001)
+    s = np.linspace(0.0, 1.0, len(pos))
+
+    def tcp(x):
+        k = np.minimum(np.searchsorted(s, x), len(pos) - 1)
+        return pos[k], rot[k]
+
+    def solve(step):
+        with mock.patch.object(jointlimits, "COARSE_STEP", step):
+            return jointlimits.solve_joint_path(arm, u, tcp, q0=q0, rounds=0)
+
+    ours, path = best_of(repeat, lambda: solve(jointlimits.COARSE_STEP))
+    one, ref = best_of(repeat, lambda: solve(1))
+    dq = np.abs(path.evaluate(u)[0] - ref.evaluate(u)[0]).max()
+    print(f"grid IK ({len(u)} points): in order every {jointlimits.COARSE_STEP}th + batched "
+          f"{1e3 * ours:.0f} ms, every point in order {1e3 * one:.0f} ms ({one / ours:.1f}x faster; "
+          f"joints differ by {dq:.1e} rad)")
 
 
 def batched_fk(arm, q, repeat):

@@ -152,17 +152,6 @@ class JointTrajectory:
         return write_joints_csv(path, self, force=force)
 
 
-def _joint_motion(kind: str, axis: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) motions of a joint at values q (N,): a turn about ``axis`` or, for a prismatic
-    joint, a shift along it (m)."""
-    m = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
-    if kind == "prismatic":
-        m[:, :3, 3] = q[:, None] * axis
-    else:
-        m[:, :3, :3] = Rotation.from_rotvec(q[:, None] * axis).as_matrix()
-    return m
-
-
 def _rotvec(r: np.ndarray) -> np.ndarray:
     """Rotation vector of a 3x3 rotation (fast for small angles; scipy near pi)."""
     v = 0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
@@ -173,6 +162,19 @@ def _rotvec(r: np.ndarray) -> np.ndarray:
     if s < 1e-12:
         return v
     return v * (math.atan2(s, c) / s)
+
+
+def _rotvecs(r: np.ndarray) -> np.ndarray:
+    """(N, 3) rotation vectors of (N, 3, 3) rotations (:func:`_rotvec`, batched)."""
+    v = 0.5 * np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]],
+                       axis=1)
+    c = 0.5 * (np.trace(r, axis1=1, axis2=2) - 1.0)
+    s = np.sqrt(np.einsum("ij,ij->i", v, v))
+    out = v * np.where(s < 1e-12, 1.0, np.arctan2(s, c) / np.maximum(s, 1e-300))[:, None]
+    far = c < -0.9
+    if far.any():
+        out[far] = Rotation.from_matrix(r[far]).as_rotvec()
+    return out
 
 
 class _Kinematics:
@@ -193,11 +195,12 @@ class _Kinematics:
         self.slots = [dofs.index(j) for j in arm.joint_indices]
         self.q_full = [0.0] * len(dofs)
         self.zeros = [0.0] * len(dofs)
-        s = pb.getLinkState(arm.body, arm.tool_index, physicsClientId=self.cid)
-        rc = np.array(pb.getMatrixFromQuaternion(s[3])).reshape(3, 3)
         self.offset = to_m(arm.tcp_offset_mm)  # the TCP in the tool link's frame, m
         self.r_tcp = arm.tcp_rotation
-        self.tool_local = (rc.T @ (self.offset - np.asarray(s[2]))).tolist()  # in the COM frame
+        # calculateJacobian takes the point in the link's frame (its docs say the centre of
+        # mass's: taken so, the KUKA's and the Panda's Jacobians were 0.02-0.04 m/rad off
+        # central differences of the FK; tests/test_ik.py::test_batched_fk_is_pybullets_fk)
+        self.tool_local = self.offset.tolist()
         self.rb = np.array(pb.getMatrixFromQuaternion(arm.base_orientation_xyzw.tolist())
                            ).reshape(3, 3)
         self.jac = np.empty((6, arm.dof))
@@ -208,58 +211,78 @@ class _Kinematics:
         self._chain: tuple | None = None  # read on the first batched FK (:meth:`poses`)
 
     def poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """TCP poses at joint values q (N, dof), world frame: ((N, 3) m, (N, 3, 3)), batched.
+        """TCP poses at joint values q (N, dof), world frame: ((N, 3) m, (N, 3, 3)), batched
+        (:meth:`fk` without the Jacobians)."""
+        return self.fk(q)[:2]
 
-        The chain as PyBullet holds it (link frames at q = 0, joint axes in their child links'
-        frames) composed in numpy: 6 600 samples of the Indy7 in ~12 ms, where :meth:`pose` one
-        by one takes ~90 ms (it resets the joints and asks PyBullet for the link state each time).
+    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """TCP poses and Jacobians at joint values q (N, dof), world frame, batched: ((N, 3) m,
+        (N, 3, 3), (N, 6, dof) with linear rows in m/rad and angular rows in rad/rad).
+
+        The chain is the URDF's (joint origins and axes from its XML, in double precision, on
+        the arm's base pose), composed in numpy with every joint turned about its frame's z axis;
+        each joint's Jacobian column comes from that axis z and the joint's origin o:
+        (z x (p - o), z) for a turn, (z, 0) for a shift. 7 300 samples of the Indy7 in ~13 ms with
+        their Jacobians, where :meth:`pose` one by one takes ~116 ms (it resets the joints and
+        asks PyBullet for the link state each time; ``benchmarks/bench_robot.py``). It agrees with
+        yourdfpy's FK of the same URDF to 1e-12 mm; PyBullet's own FK is up to 1e-4 mm off both
+        (it turns joints in single precision): ``tests/test_ik.py::test_batched_fk_is_pybullets_fk``.
         """
         if self._chain is None:
             self._chain = self._read_chain()
-        first, steps, kinds, axes, tail = self._chain
-        t = np.broadcast_to(first, (len(q), 4, 4)).copy()
-        for j in range(q.shape[1]):
-            if j:
-                t = t @ steps[j - 1]
-            t = t @ _joint_motion(kinds[j], axes[j], q[:, j])
+        fixed, prismatic, tail = self._chain
+        n, dof = q.shape
+        t = np.empty((n, 4, 4))
+        z, o = np.empty((n, dof, 3)), np.empty((n, dof, 3))
+        for j in range(dof):
+            t = np.broadcast_to(fixed[0], (n, 4, 4)).copy() if j == 0 else t @ fixed[j]
+            if prismatic[j]:  # a shift along the frame's z
+                t[:, :3, 3] += q[:, j, None] * t[:, :3, 2]
+            else:  # a turn about it: t @ Rz(q), by mixing t's first two columns
+                c, s = np.cos(q[:, j, None]), np.sin(q[:, j, None])
+                x, y = t[:, :3, 0].copy(), t[:, :3, 1].copy()
+                t[:, :3, 0], t[:, :3, 1] = c * x + s * y, c * y - s * x
+            z[:, j], o[:, j] = t[:, :3, 2], t[:, :3, 3]
         t = t @ tail
-        return t[:, :3, 3] + t[:, :3, :3] @ self.offset, t[:, :3, :3] @ self.r_tcp
+        p = t[:, :3, 3]
+        turn = ~np.asarray(prismatic)[None, :, None]
+        jac = np.concatenate([np.where(turn, np.cross(z, p[:, None] - o), z),
+                              np.where(turn, z, 0.0)], axis=2)
+        return p, t[:, :3, :3], jac.transpose(0, 2, 1)
 
-    def _read_chain(self) -> tuple:
-        """Link frames at q = 0 (world), their fixed transforms and the joints' axes and kinds."""
+    def _read_chain(self) -> tuple[list[np.ndarray], list[bool], np.ndarray]:
+        """The chain from the URDF's XML: ``(fixed, prismatic, tail)``, with ``fixed[j]`` (4, 4)
+        the transform from joint j-1's frame (the base's pose for j = 0) to joint j's, turned so
+        that the joint moves about or along z; ``tail`` from the last joint's frame to the TCP."""
+        from .profile import movable_chain, urdf_joint_origins, urdf_tree
+
         arm = self.arm
-        saved = [s[0] for s in self._joint_states(self.body, self.idx, physicsClientId=self.cid)]
-        self._reset(self.body, self.idx, [[0.0]] * len(self.idx), physicsClientId=self.cid)
-
-        def frame(link: int) -> np.ndarray:
-            s = self._link_state(self.body, link, computeForwardKinematics=1,
-                                 physicsClientId=self.cid)
-            m = np.eye(4)
-            m[:3, :3] = np.array(self._matrix(s[5])).reshape(3, 3)
-            m[:3, 3] = s[4]
-            return m
-
-        links = [frame(i) for i in self.idx]
-        tool = frame(self.tool)
-        infos = {j.index: j for j in arm.world.joint_infos(self.body)}
-        kinds = [infos[i].kind for i in self.idx]
-        # each axis in its child link's frame, from how the link turns when its joint alone
-        # does: PyBullet's jointAxis taken as in the link frame put the Indy7's TCP 1.3 m off
-        # (it is in the frame PyBullet keeps for the link, which can be turned from the URDF's)
-        axes = []
-        for j, (i, kind) in enumerate(zip(self.idx, kinds, strict=True)):
-            step = 0.05 if kind == "prismatic" else 1.0
-            self._reset(self.body, self.idx, [[step if k == j else 0.0] for k in range(len(self.idx))],
-                        physicsClientId=self.cid)
-            moved = frame(i)
-            if kind == "prismatic":
-                axis = links[j][:3, :3].T @ (moved[:3, 3] - links[j][:3, 3]) / step
-            else:
-                axis = Rotation.from_matrix(links[j][:3, :3].T @ moved[:3, :3]).as_rotvec() / step
-            axes.append(axis / np.linalg.norm(axis))
-        self._reset(self.body, self.idx, [[x] for x in saved], physicsClientId=self.cid)
-        steps = [np.linalg.solve(a, b) for a, b in zip(links[:-1], links[1:], strict=True)]
-        return links[0], steps, kinds, axes, np.linalg.solve(links[-1], tool)
+        _, parent = urdf_tree(arm.urdf)
+        origins = urdf_joint_origins(arm.urdf)
+        chain, link = [], arm.tool_link
+        while link in parent:  # tool to root
+            name, kind, link = parent[link]
+            chain.append((name, kind))
+        assert movable_chain(parent, arm.tool_link) == tuple(arm.joint_names), "chain mismatch"
+        acc = np.eye(4)  # the URDF's root link frame in the world
+        acc[:3, :3] = Rotation.from_quat(arm.base_orientation_xyzw).as_matrix()
+        acc[:3, 3] = to_m(arm.base_position_mm)
+        fixed, prismatic = [], []
+        for name, kind in reversed(chain):
+            xyz, rpy, axis = origins[name]
+            step = np.eye(4)
+            step[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()  # URDF: Rz(y) Ry(p) Rx(r)
+            step[:3, 3] = xyz
+            acc = acc @ step
+            if kind in ("revolute", "continuous", "prismatic"):
+                turn = np.eye(4)  # a rotation taking z to the axis
+                turn[:3, :3] = Rotation.align_vectors([axis], [[0.0, 0.0, 1.0]])[0].as_matrix()
+                fixed.append(acc @ turn)
+                prismatic.append(kind == "prismatic")
+                acc = turn.T
+        tcp = np.eye(4)
+        tcp[:3, :3], tcp[:3, 3] = self.r_tcp, self.offset
+        return fixed, prismatic, acc @ tcp
 
     def pose(self, q):
         """TCP ((3,) position in m, (3, 3) rotation) at q, world frame (the arm is left at q)."""
@@ -358,6 +381,48 @@ def _newton(kin: _Kinematics, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter, dam
     raise AssertionError("unreachable")  # pragma: no cover
 
 
+def _newton_batch(kin: _Kinematics, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter, damping,
+                  max_step, pull=None, pull_gain=0.0, relax=0):
+    """:func:`_newton` for N poses at once, on the numpy FK (:meth:`_Kinematics.fk`): targets
+    ``p_t`` (N, 3) or (3,) m and ``r_t`` (N, 3, 3) or (3, 3), seeds ``q`` (N, dof); each row
+    takes the steps :func:`_newton` would take it, and stops when it meets the tolerances.
+    Returns (q (N, dof), e_p (N,) m, e_o (N,) rad, iterations (N,)).
+
+    Per row it is slower than :func:`_newton` for a handful of rows (a numpy FK call costs
+    ~0.1 ms at any N up to ~100) and much faster for many: the joint path's IK on a 2 000-point
+    grid is 5.5x faster with it (``benchmarks/bench_robot.py``, "grid IK")."""
+    q = np.array(q, dtype=float)
+    n = len(q)
+    p_t, r_t = np.broadcast_to(p_t, (n, 3)), np.broadcast_to(r_t, (n, 3, 3))
+    ep, eo, iters = np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
+    act = np.arange(n)
+    lam2 = damping * damping * np.eye(6)
+    for it in range(max_iter + relax + 1):
+        if not act.size:
+            break
+        p, r, j = kin.fk(q[act])
+        e = np.concatenate([p_t[act] - p, _rotvecs(r_t[act] @ np.swapaxes(r, 1, 2))], axis=1)
+        ep[act] = np.linalg.norm(e[:, :3], axis=1)
+        eo[act] = np.linalg.norm(e[:, 3:], axis=1)
+        iters[act] = it
+        going = ((ep[act] > tol_m) | (eo[act] > tol_rad) | (it < relax)) & (it < max_iter + relax)
+        act, e, j = act[going], e[going], j[going]
+        jt = np.swapaxes(j, 1, 2)
+        a = j @ jt + lam2
+        dq = (jt @ np.linalg.solve(a, e[..., None]))[..., 0]
+        gain = 0.05 if it < relax else pull_gain if it == 0 else 0.0
+        if pull is not None and gain > 0:
+            g = pull[1] * (pull[0] - q[act])
+            null = gain * (g - (jt @ np.linalg.solve(a, j @ g[..., None]))[..., 0])
+            if it >= relax and pull[2] is not None:
+                null *= np.minimum(1.0, np.min(pull[2] / np.maximum(np.abs(null), 1e-300),
+                                               axis=1))[:, None]
+            dq += null
+        dq *= np.minimum(1.0, max_step / np.maximum(np.abs(dq).max(axis=1), 1e-300))[:, None]
+        q[act] = np.clip(q[act] + dq, lo, hi)
+    return q, ep, eo, iters
+
+
 def _first_guess(kin: _Kinematics, p_t, r_t, q_home, lo, hi, damping, opts):
     """A seed for the first sample: PyBullet's IK from the home pose (it picks natural postures
     from far away), else small steps from home so that DLS follows a continuous path instead
@@ -430,7 +495,8 @@ def solve_points(arm: Arm, positions_mm, rotations, *, t_s=None, q0=None, method
 def solve_near(arm: Arm, positions_mm, rotations, seeds_rad, *, tol_mm: float = 1e-4,
                tol_deg: float = 1e-4, max_iter: int = 20, damping: float = 1e-4) -> np.ndarray:
     """(N, dof) joint values for TCP poses, each by damped least squares from its own seed
-    (N, dof) (e.g. an interpolation of its neighbours' solutions), within the joint limits.
+    (N, dof) (e.g. an interpolation of its neighbours' solutions), within the joint limits; all
+    at once on the URDF's FK in numpy (:func:`_newton_batch`).
 
     Raises:
         ReachError: a pose not met from its seed (``index``).
@@ -440,14 +506,11 @@ def solve_near(arm: Arm, positions_mm, rotations, seeds_rad, *, tol_mm: float = 
     seeds = check_array(seeds_rad, "seeds_rad", (len(p), arm.dof))
     kin = _Kinematics(arm)
     lo, hi = arm.lower_rad, arm.upper_rad
-    q = np.empty_like(seeds)
-    for k in range(len(p)):
-        qk, ep, eo, _ = _newton(kin, p[k], r[k], np.clip(seeds[k], lo, hi), lo, hi,
-                                tol_mm * M_PER_MM, tol_deg * _DEG, max_iter, damping, 0.2)
-        if ep > tol_mm * M_PER_MM or eo > tol_deg * _DEG:
-            _fail(kin, k, p[k] / M_PER_MM, r[k], qk, ep, eo, tol_mm * M_PER_MM, tol_deg * _DEG,
-                  damping)
-        q[k] = qk
+    tol_m, tol_rad = tol_mm * M_PER_MM, tol_deg * _DEG
+    q, ep, eo, _ = _newton_batch(kin, p, r, np.clip(seeds, lo, hi), lo, hi, tol_m, tol_rad,
+                                 max_iter, damping, 0.2)
+    for k in np.flatnonzero((ep > tol_m) | (eo > tol_rad))[:1].tolist():
+        _fail(kin, k, p[k] / M_PER_MM, r[k], q[k], ep[k], eo[k], tol_m, tol_rad, damping)
     return q
 
 

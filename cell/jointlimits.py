@@ -223,6 +223,14 @@ def sampled_path(t_s, positions_mm, velocities_mm_s=None):
     return CatmullRom(p, t - t[0], np.ascontiguousarray(pp.c[::-1].transpose(1, 0, 2)), False, 1.0)
 
 
+COARSE_STEP = 12
+"""Grid points per IK solve in order along the path (:func:`solve_joint_path`); the others are
+solved at once from the joint spline through those (:func:`cell.ik.solve_near`). At 12 (about
+5 mm apart on the default rim; the start search follows the path 17 mm apart) the IK of a
+2 000-point grid takes 40 ms instead of 221 ms one point after another, and the joints differ
+by 5e-7 rad, inside the IK's tolerance (``benchmarks/bench_robot.py``, "grid IK")."""
+
+
 def solve_joint_path(arm: Arm, u, tcp: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
                      *, acceleration_limit=None, q0=None, progress: bool = False,
                      rounds: int = 4) -> JointPath:
@@ -253,8 +261,16 @@ def solve_joint_path(arm: Arm, u, tcp: Callable[[np.ndarray], tuple[np.ndarray, 
     if not np.all(np.diff(u) > 0):
         raise _input_error("u must increase")
     acc = acceleration_limits(acceleration_limit, arm.dof)
-    # tight tolerances: the residual's jitter from point to point would be curvature of q(u)
-    q, _, _ = solve_points(arm, *tcp(u), q0=q0, tol_mm=1e-4, tol_deg=1e-4, progress=progress)
+    # tight tolerances: the residual's jitter from point to point would be curvature of q(u).
+    # The branch is followed in order at every COARSE_STEP-th point (warm-started, as solve_ik
+    # does); every point is then solved at once from the joint spline through those, by one
+    # FK (the batched one: PyBullet's rounds to single precision, 0.05-0.3 um of jitter).
+    p, r = tcp(u)
+    coarse = np.unique(np.r_[np.arange(0, len(u), COARSE_STEP), len(u) - 1])
+    q_c, _, _ = solve_points(arm, p[coarse], r[coarse], t_s=1e-3 * coarse, q0=q0, tol_mm=1e-4,
+                             tol_deg=1e-4, progress=progress)
+    seeds = JointPath.through(u[coarse], q_c, arm.joint_names, arm.velocity_limit, acc)
+    q = solve_near(arm, p, r, seeds.evaluate(u)[0])
     path = JointPath.through(u, q, arm.joint_names, arm.velocity_limit, acc)
     for _ in range(rounds):
         mid = 0.5 * (u[:-1] + u[1:])

@@ -11,6 +11,7 @@ the station's business (:class:`cell.station.CellLayout`).
 from __future__ import annotations
 
 import functools
+import math
 import os
 from dataclasses import dataclass
 
@@ -18,6 +19,7 @@ from .checks import check_array, check_number
 from .errors import InputError
 
 __all__ = ["RobotProfile", "DEFAULT_JOINT_ACCELERATION_RAD_S2", "urdf_chain", "urdf_tree",
+           "urdf_joint_origins",
            "movable_chain"]
 
 DEFAULT_JOINT_ACCELERATION_RAD_S2 = 10.0
@@ -143,9 +145,23 @@ def urdf_tree(urdf: str | os.PathLike) -> tuple[tuple[str, ...], dict[str, tuple
     Raises:
         InputError: not a URDF's XML.
     """
+    return _tree(*_version(urdf))[:2]
+
+
+def urdf_joint_origins(urdf: str | os.PathLike) -> dict[str, tuple[tuple[float, ...], ...]]:
+    """``{joint name: (origin xyz (3,) m, origin rpy (3,) rad, unit axis (3,))}`` of a URDF's
+    joints, from its XML (the URDF's defaults where absent: zeros, and the axis (1, 0, 0)).
+
+    Raises:
+        InputError: not a URDF's XML.
+    """
+    return _tree(*_version(urdf))[2]
+
+
+def _version(urdf: str | os.PathLike) -> tuple[str, int, int]:
     path = os.path.abspath(urdf)
     st = os.stat(path)
-    return _tree(path, st.st_mtime_ns, st.st_size)
+    return path, st.st_mtime_ns, st.st_size
 
 
 def movable_chain(parent: dict[str, tuple[str, str, str]], tool_link: str) -> tuple[str, ...]:
@@ -173,9 +189,27 @@ def _tree(path: str, mtime_ns: int, size: int):
     if root.tag != "robot" or not links:
         raise InputError(f"robot.urdf {path}: not a URDF (no <robot> with links)")
     parent: dict[str, tuple[str, str, str]] = {}
-    for j in root.iter("joint"):
+    origins: dict[str, tuple[tuple[float, ...], ...]] = {}
+
+    def floats(e, attr: str, default: str) -> tuple[float, ...]:
+        text = default if e is None else e.get(attr, default)
+        try:
+            values = tuple(float(v) for v in text.split())
+        except ValueError:
+            values = ()
+        if len(values) != 3:
+            raise InputError(f"robot.urdf {path}: joint {j.get('name')!r}: {attr}={text!r} is "
+                             "not three numbers")
+        return values
+
+    for j in root.findall("joint"):  # not the <joint> of a <transmission>
         child, par = j.find("child"), j.find("parent")
         if child is not None and par is not None:
             parent[str(child.get("link"))] = (str(j.get("name")), str(j.get("type")),
                                               str(par.get("link")))
-    return links, parent
+        origin = j.find("origin")
+        axis = floats(j.find("axis"), "xyz", "1 0 0")
+        norm = math.hypot(*axis) or 1.0
+        origins[str(j.get("name"))] = (floats(origin, "xyz", "0 0 0"), floats(origin, "rpy", "0 0 0"),
+                                       tuple(a / norm for a in axis))
+    return links, parent, origins

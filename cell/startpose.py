@@ -21,7 +21,9 @@ the arm's kinematics, so a copy of a URDF gives the same start wherever the file
    samples: :class:`cell.collisions.Clearances`). A candidate whose path collides loses to any
    that does not; among the others the highest sum wins.
 
-Cost on the default cycle: about 0.2 s (24 seeds, 48 samples tracked, 12 checked for collisions).
+The seeds, then the candidates, are solved together (:func:`cell.ik._newton_batch`, on the
+URDF's FK in numpy). Cost: 0.145 s on ``benchmarks/bench_robot.py``'s task (24 seeds, 48 samples
+tracked, 12 checked for collisions).
 """
 
 from __future__ import annotations
@@ -131,14 +133,7 @@ def find_start(arm: Arm, positions_mm, rotations, *, clearances: Clearances | No
             follows the path (``index`` the sample where the one that got farthest stopped;
             ``reason`` "out of reach" or "singular").
     """
-    from .ik import (
-        NULL_SPACE_SPEED,
-        NULL_SPACE_TAU_S,
-        _Kinematics,
-        _newton,
-        limit_pull,
-        singularity,
-    )
+    from .ik import NULL_SPACE_SPEED, NULL_SPACE_TAU_S, _Kinematics, _newton_batch, limit_pull
 
     p = check_points(positions_mm, "positions_mm")
     r = check_rotations(rotations, len(p))
@@ -150,51 +145,48 @@ def find_start(arm: Arm, positions_mm, rotations, *, clearances: Clearances | No
     kin = _Kinematics(arm)
     lo, hi = arm.lower_rad, arm.upper_rad
     p_m = to_m(p)
-    q_before = arm.joints()
 
     relaxed = limit_pull(lo, hi) if arm.dof > 6 else None
-    # 1-2: seeds pulled onto the first pose, duplicates merged
+    # 1-2: seeds pulled onto the first pose (all at once), duplicates merged
     seeds = _seeds(arm, n_seeds)
+    # heavily damped from far away (robust across singularities), then to the tolerance
+    q = _newton_batch(kin, p_m[0], r[0], seeds, lo, hi, 1e-3, 1e-2, 100, 1e-2, 0.2)[0]
+    q, ep, eo, _ = _newton_batch(kin, p_m[0], r[0], q, lo, hi, _TOL_M, _TOL_RAD, 30, 1e-4, 0.2,
+                                 relaxed, relax=200 if relaxed is not None else 0)
     starts: list[np.ndarray] = []
-    for seed in seeds:
-        # heavily damped from far away (robust across singularities), then to the tolerance
-        q = _newton(kin, p_m[0], r[0], seed, lo, hi, 1e-3, 1e-2, 100, 1e-2, 0.2)[0]
-        q, ep, eo, _ = _newton(kin, p_m[0], r[0], q, lo, hi, _TOL_M, _TOL_RAD, 30, 1e-4, 0.2,
-                               relaxed, relax=200 if relaxed is not None else 0)
-        if ep <= _TOL_M and eo <= _TOL_RAD and not any(
-                np.abs(q - s).max() < _SAME_RAD for s in starts):
-            starts.append(q)
+    for qk in q[(ep <= _TOL_M) & (eo <= _TOL_RAD)]:
+        if not any(np.abs(qk - s).max() < _SAME_RAD for s in starts):
+            starts.append(qk)
     if not starts:
-        arm.set_joints(q_before)
         raise ReachError(f"sample 0 at ({p[0, 0]:.1f}, {p[0, 1]:.1f}, {p[0, 2]:.1f}) mm: out of "
                          f"reach: no IK solution from {len(seeds)} starts", index=0,
                          reason="out of reach")
 
-    # 3: each candidate follows the path
+    # 3: every candidate follows the path (all at once)
     track = np.unique(np.linspace(0, len(p) - 1, n_track).round().astype(int))
     # the posture relaxes per tracked sample as the IK's does at 1 kHz, within the same speed
     dt = (len(p) - 1) / max(len(track) - 1, 1) * 1e-3
     gain = min(1.0, dt / NULL_SPACE_TAU_S)
     pull = limit_pull(lo, hi, NULL_SPACE_SPEED * arm.velocity_limit * dt) if arm.dof > 6 else None
     span = np.where(np.isfinite(hi - lo), (hi - lo) / 2, np.inf)
-    paths: list[np.ndarray] = []
+    followed = np.empty((len(track), len(starts), arm.dof))
+    followed[0] = starts
+    alive = np.arange(len(starts))  # the candidates still on the path
     stops: list[tuple[int, str]] = []
-    for q0 in starts:
-        followed, q_prev, q = [q0], q0, q0
-        for i in track[1:]:
-            guess = np.clip(2 * q - q_prev, lo, hi) if len(followed) > 1 and pull is None else q
-            qi, ep, eo, _ = _newton(kin, p_m[i], r[i], guess, lo, hi, _TOL_M, _TOL_RAD, 50, 1e-4,
-                                    0.2, pull, gain)
-            missed = ep > 10 * _TOL_M or eo > 10 * _TOL_RAD
-            if missed or np.abs(qi - q).max() > _JUMP_RAD:
-                stops.append((int(i), "out of reach" if missed else "singular"))
-                break
-            q_prev, q = q, qi
-            followed.append(qi)
-        else:
-            paths.append(np.array(followed))
+    for n, i in enumerate(track[1:], start=1):
+        q = followed[n - 1, alive]
+        guess = np.clip(2 * q - followed[n - 2, alive], lo, hi) if n > 1 and pull is None else q
+        qi, ep, eo, _ = _newton_batch(kin, p_m[i], r[i], guess, lo, hi, _TOL_M, _TOL_RAD, 50,
+                                      1e-4, 0.2, pull, gain)
+        missed = (ep > 10 * _TOL_M) | (eo > 10 * _TOL_RAD)
+        ok = ~missed & (np.abs(qi - q).max(axis=1) <= _JUMP_RAD)
+        stops += [(int(i), "out of reach" if m else "singular") for m in missed[~ok]]
+        followed[n, alive[ok]] = qi[ok]
+        alive = alive[ok]
+        if not alive.size:
+            break
+    paths = [followed[:, c] for c in alive]
     if not paths:
-        arm.set_joints(q_before)
         k, reason = max(stops)
         what = ("no IK solution continues there" if reason == "out of reach" else
                 "the joints jump there (a singularity or a change of branch)")
@@ -205,10 +197,12 @@ def find_start(arm: Arm, positions_mm, rotations, *, clearances: Clearances | No
     # 4: scores along the path, each term in [0, 1]
     margins = [float(np.clip((np.minimum(qs - lo, hi - qs) / span).min(), 0.0, 1.0))
                for qs in paths]
-    conds = [min(singularity(kin.jacobian(q)) for q in qs) for qs in paths]
+    sv = [np.linalg.svd(kin.fk(qs)[2], compute_uv=False) for qs in paths]
+    conds = [float((v[:, -1] / v[:, 0]).min()) for v in sv]  # :func:`cell.ik.singularity`
     best_cond = max(conds) or 1.0
     order = sorted(range(len(paths)), key=lambda i: -(margins[i] + conds[i] / best_cond))
     clear: dict[int, float | None] = {}  # the candidates measured for collisions
+    q_before = arm.joints()  # (measuring clearances moves the arm)
     for rank, i in enumerate(order):
         if rank >= 4 and any(not _collides(c) for c in clear.values()):
             break  # the best few are measured; more only while every one measured collides

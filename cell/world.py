@@ -304,7 +304,10 @@ class World:
         gc.disable()
         try:
             vl, fl = v.tolist(), f.ravel().tolist()  # once for both shapes
+            # the same triangle mesh either way (ray hits identical); forced, PyBullet skips
+            # work that costs the default sole 22 ms of its 86 (a one-off timing)
             col = pb.createCollisionShape(pb.GEOM_MESH, vertices=vl, indices=fl,
+                                          flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
                                           physicsClientId=self.client)
             vis = pb.createVisualShape(pb.GEOM_MESH, vertices=vl, indices=fl, rgbaColor=list(rgba),
                                        physicsClientId=self.client)

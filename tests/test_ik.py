@@ -126,7 +126,8 @@ def test_joint_csv_names_the_urdf_joints_and_no_clobber(station, tmp_path):
     (None, "tcp", (0.0, 0.0, 0.0)), (KUKA, "lbr_iiwa_link_7", (0.0, 0.0, 150.0)),
     (XARM, "link6", (0.0, 0.0, 100.0)), (PANDA, "panda_hand", (0.0, 0.0, 150.0))])
 def test_batched_fk_is_pybullets_fk(urdf, tool, offset):
-    # the numpy FK behind tcp_residuals against PyBullet's, sample by sample, on a turned base
+    # the numpy FK and Jacobian behind the batched IK and tcp_residuals against yourdfpy's and
+    # PyBullet's, on a turned base; the Jacobians against central differences of the FK
     import warnings
 
     from cell.ik import _Kinematics
@@ -146,4 +147,41 @@ def test_batched_fk_is_pybullets_fk(urdf, tool, offset):
         assert np.array_equal(arm.joints(), before)  # the arm is left where it was
         for k in range(len(q)):
             pk, rk = kin.pose(q[k])
-            assert np.abs(p[k] - pk).max() < 2e-6 and np.abs(r[k] - rk).max() < 3e-6  # m; 0.3 um seen
+            # PyBullet turns joints in single precision: 0.1 um seen
+            assert np.abs(p[k] - pk).max() < 2e-6 and np.abs(r[k] - rk).max() < 3e-6
+        # the URDF's chain in double precision: yourdfpy's FK to 1e-9 um (seen)
+        p_ref, r_ref = fk_yourdfpy(arm, q[:50])
+        assert np.abs(p[:50] * 1e3 - p_ref).max() < 1e-9 and np.abs(r[:50] - r_ref).max() < 1e-12
+        _, _, jac = kin.fk(q[:20])
+        eps = 1e-6
+        for k in range(20):
+            steps = np.eye(arm.dof) * eps
+            fd = (kin.poses(q[k] + steps)[0] - kin.poses(q[k] - steps)[0]).T / (2 * eps)
+            assert np.abs(jac[k, :3] - fd).max() < 1e-8  # m/rad; 2e-10 seen
+            # PyBullet's at the same point (single precision: 3e-7 seen); it was 0.02-0.04 m/rad
+            # off for the KUKA and the Panda while the TCP was given in the centre-of-mass frame
+            assert np.abs(jac[k] - kin.jacobian(q[k])).max() < 2e-6
+
+
+def test_batched_newton_takes_each_row_where_the_single_one_does():
+    # _newton_batch on 200 seeds 0.05 rad off known solutions meets every pose; a row alone
+    # converges to the same joints as the batch (rows do not interact)
+    from cell.ik import _Kinematics, _newton_batch
+    from cell.station import CellLayout, load_station
+
+    with World() as w:
+        arm = load_station(w, CellLayout(), None, "tcp")
+        kin = _Kinematics(arm)
+        lo, hi = arm.lower_rad, arm.upper_rad
+        q = np.random.default_rng(1).uniform(0.5 * lo, 0.5 * hi, size=(200, arm.dof))
+        p, r = kin.poses(q)
+        seeds = q + 0.05
+        qb, ep, eo, iters = _newton_batch(kin, p, r, seeds, lo, hi, 1e-7, 1e-6, 20, 1e-4, 0.2)
+        assert ep.max() <= 1e-7 and eo.max() <= 1e-6 and 2 <= iters.max() <= 20
+        # the nearby solution, not another branch, away from singularities
+        sv = np.linalg.svd(kin.fk(q)[2], compute_uv=False)
+        regular = sv[:, -1] / sv[:, 0] > 0.02
+        assert regular.sum() > 100 and np.abs(qb - q)[regular].max() < 1e-5
+        q7, ep7, _, it7 = _newton_batch(kin, p[7], r[7], seeds[7:8], lo, hi, 1e-7, 1e-6, 20,
+                                        1e-4, 0.2)
+        assert np.array_equal(q7[0], qb[7]) and ep7[0] == ep[7] and it7[0] == iters[7]
