@@ -6,9 +6,12 @@ The sample function is the real one, ``cell.datasample.cell_sample`` (a random s
 scanner noise, a full cell cycle, knots at 169 / 85 / 43). Three parts:
 
 1. *Per-stage compute*: a fresh process pinned to one core (one OpenMP thread) makes
-   one warm-up sample, then ``--stage-seeds`` samples with the dataset's seeds, timing the CPU of
-   every stage function of ``cell.cellrun`` (sole ... bead), of the .npz encoding, of the rest
-   (the World, the arrays; a run folder's files) and of the whole sample; medians are printed.
+   one warm-up sample, then ``--stage-seeds`` samples with the dataset's seeds, each
+   ``--stage-repeat`` times (the run with the least CPU kept), timing the CPU of every stage
+   function of ``cell.cellrun`` (sole ... bead), of the collision scene made between the knots
+   and the IK ("scene"), of the .npz encoding, of the rest (the World, the dataset's labels and
+   arrays; a run folder's files) and of the whole sample; medians are printed. The cycle is
+   sole + scan + knots + plan + scene + IK + execute + bead.
    ``--against DIR`` runs the same job in a checkout of an earlier version (e.g.
    ``mkdir /tmp/before && git archive ee7084e | tar -x -C /tmp/before``), whose
    sample is ``cell.cellrun.dataset_sample`` (a run folder), for before/after figures.
@@ -65,46 +68,59 @@ def timed(name, fn):
         try:
             return fn(*a, **k)
         finally:
-            cpu[name] = time.process_time() - c
+            cpu[name] = cpu.get(name, 0.0) + time.process_time() - c
     return run
 for name in cr.STAGES:
     setattr(cr, "stage_" + name, timed(name, getattr(cr, "stage_" + name)))
+if hasattr(cr, "_scene_of"):  # the collision scene: the sole's surface points, for the IK stage
+    cr._scene_of = timed("scene", cr._scene_of)
 try:
     from cell.datasample import cell_sample as sample
     from cell.samplefile import encode_sample
 except ImportError:  # before the compact sample: a run folder
     sample, encode_sample = cr.dataset_sample, None
-seeds = json.loads(sys.argv[1])
+seeds, repeat = json.loads(sys.argv[1]), int(sys.argv[2])
 for k, seed in enumerate([seeds[0]] + seeds):  # the first: warm-up (imports, caches)
-    cpu.clear()
-    with tempfile.TemporaryDirectory() as tmp:
-        c, t = time.process_time(), time.perf_counter()
-        out = sample(0, seed, None if encode_sample else Path(tmp))
-        if encode_sample:
-            c1 = time.process_time()
-            encode_sample(out["arrays"], {"fields": {}})
-            cpu["encode"] = time.process_time() - c1
-        total, wall = time.process_time() - c, time.perf_counter() - t
-    cpu["rest"] = total - sum(cpu.values())  # the World, the arrays, a run folder's files
+    runs = []
+    for _ in range(repeat if k else 1):
+        cpu.clear()
+        with tempfile.TemporaryDirectory() as tmp:
+            c, t = time.process_time(), time.perf_counter()
+            out = sample(0, seed, None if encode_sample else Path(tmp))
+            if encode_sample:
+                c1 = time.process_time()
+                encode_sample(out["arrays"], {"fields": {}})
+                cpu["encode"] = time.process_time() - c1
+            total, wall = time.process_time() - c, time.perf_counter() - t
+        cpu["rest"] = total - sum(cpu.values())  # the World, the arrays, a run folder's files
+        runs.append({"cpu_s": dict(cpu), "sample_cpu_s": total, "sample_wall_s": wall})
     if k:
-        print(json.dumps({"cpu_s": cpu, "sample_cpu_s": total, "sample_wall_s": wall}), flush=True)
+        best = min(runs, key=lambda r: r["sample_cpu_s"])
+        best["spread"] = max(r["sample_cpu_s"] for r in runs) / best["sample_cpu_s"]
+        print(json.dumps(best), flush=True)
 """
 
+CYCLE = ("sole", "scan", "knots", "plan", "scene", "ik", "execute", "bead")
+"""The stages of the cell cycle (sole -> bead) summed as its compute ("scene": the sole's surface
+points for the collision check, made between the knots and the IK stage)."""
 
-def stage_times(seeds: list[int], tree: str | None = None) -> dict:
+
+def stage_times(seeds: list[int], tree: str | None = None, repeat: int = 2) -> dict:
     """Median CPU seconds per stage and per sample over ``seeds``, in a process pinned to one core
-    (``tree``: another checkout's code)."""
+    (``tree``: another checkout's code). Each seed's sample is made ``repeat`` times and the
+    run with the least CPU kept: on this shared machine the same sample's CPU time was seen to
+    vary by up to 30 % from one minute to the next (cache and memory contention; ``spread`` is
+    the median of the largest over the kept run)."""
     env = {**os.environ, "PYTHONPATH": tree or os.pathsep.join(sys.path), "OMP_NUM_THREADS": "1"}
-    done = subprocess.run([sys.executable, "-c", _STAGE_JOB, json.dumps(seeds)], check=True,
-                          capture_output=True, text=True, env=env, cwd=tree or None)
+    done = subprocess.run([sys.executable, "-c", _STAGE_JOB, json.dumps(seeds), str(repeat)],
+                          check=True, capture_output=True, text=True, env=env, cwd=tree or None)
     rows = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
     stages = list(dict.fromkeys(k for r in rows for k in r["cpu_s"]))
     med = {k: float(np.median([r["cpu_s"].get(k, 0.0) for r in rows])) for k in stages}
-    med["cycle"] = float(np.median([sum(r["cpu_s"].get(k, 0.0) for k in
-                                        ("sole", "scan", "knots", "plan", "ik", "execute", "bead"))
-                                    for r in rows]))
+    med["cycle"] = float(np.median([sum(r["cpu_s"].get(k, 0.0) for k in CYCLE) for r in rows]))
     med["sample"] = float(np.median([r["sample_cpu_s"] for r in rows]))
     med["sample_wall"] = float(np.median([r["sample_wall_s"] for r in rows]))
+    med["spread"] = float(np.median([r["spread"] for r in rows]))
     return med
 
 
@@ -190,6 +206,8 @@ def main(argv=None) -> int:
     parser.add_argument("--n", type=int, default=24, help="samples per measured npz run")
     parser.add_argument("--n-run", type=int, default=6, help="samples of the run-format baseline")
     parser.add_argument("--stage-seeds", type=int, default=8, help="samples timed stage by stage")
+    parser.add_argument("--stage-repeat", type=int, default=2,
+                        help="runs of each timed sample (the least CPU is kept)")
     parser.add_argument("--seed", type=int, default=0, help="dataset seed")
     parser.add_argument("--against", metavar="DIR", help="also time the stages in this checkout")
     parser.add_argument("--no-stages", action="store_true", help="skip the per-stage part")
@@ -210,9 +228,10 @@ def stages(args) -> None:
     """Part 1: per-stage CPU on one core (and in an earlier checkout)."""
     seeds = [sample_seed(args.seed, i) for i in range(args.stage_seeds)]
     trees = {"now": None, **({"before": args.against} if args.against else {})}
-    med = {name: stage_times(seeds, tree) for name, tree in trees.items()}
+    med = {name: stage_times(seeds, tree, args.stage_repeat) for name, tree in trees.items()}
     names = list(dict.fromkeys(k for m in med.values() for k in m))
-    print(f"\nper-sample CPU on one core, median of {len(seeds)} samples [s] ({load()}):")
+    print(f"\nper-sample CPU on one core, median of {len(seeds)} samples, each the least of "
+          f"{args.stage_repeat} runs [s] ({load()}):")
     print("  " + " " * 6 + "".join(f"{n:>12s}" for n in names))
     for name, m in med.items():
         print(f"  {name:6s}" + "".join(f"{m.get(n, float('nan')):12.3f}" for n in names))

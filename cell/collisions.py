@@ -153,7 +153,9 @@ def surface_points(vertices_mm, faces, spacing_mm: float = 1.0) -> np.ndarray:
     area2 = np.linalg.norm(normal, axis=1)
     keep = (normal[:, 2] > -0.7 * area2) & (area2 > 0)
     tri, area2 = tri[keep], area2[keep]
-    out = [v[np.unique(f[keep])]]
+    used = np.zeros(len(v), bool)
+    used[f[keep]] = True
+    out = [v[used]]
     edge = np.linalg.norm(np.roll(tri, -1, axis=1) - np.roll(tri, 1, axis=1), axis=2)  # opposite k
     k = np.argmax(edge, axis=1)  # corner c opposite the longest edge a-b
     big = edge[np.arange(len(tri)), k] > 1.5 * spacing_mm

@@ -245,10 +245,16 @@ class _Kinematics:
             z[:, j], o[:, j] = t[:, :3, 2], t[:, :3, 3]
         t = t @ tail
         p = t[:, :3, 3]
-        turn = ~np.asarray(prismatic)[None, :, None]
-        jac = np.concatenate([np.where(turn, np.cross(z, p[:, None] - o), z),
-                              np.where(turn, z, 0.0)], axis=2)
-        return p, t[:, :3, :3], jac.transpose(0, 2, 1)
+        jac = np.empty((n, 6, dof))
+        d = p[:, None] - o  # (np.cross costs ~25 us a call at any size: written out)
+        jac[:, 0] = z[..., 1] * d[..., 2] - z[..., 2] * d[..., 1]
+        jac[:, 1] = z[..., 2] * d[..., 0] - z[..., 0] * d[..., 2]
+        jac[:, 2] = z[..., 0] * d[..., 1] - z[..., 1] * d[..., 0]
+        jac[:, 3:] = np.swapaxes(z, 1, 2)
+        if any(prismatic):
+            shift = np.asarray(prismatic)
+            jac[:, :3, shift], jac[:, 3:, shift] = np.swapaxes(z[:, shift], 1, 2), 0.0
+        return p, t[:, :3, :3], jac
 
     def _read_chain(self) -> tuple[list[np.ndarray], list[bool], np.ndarray]:
         """The chain from the URDF's XML: ``(fixed, prismatic, tail)``, with ``fixed[j]`` (4, 4)
