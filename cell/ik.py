@@ -213,7 +213,8 @@ class _Kinematics:
     def poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """TCP poses at joint values q (N, dof), world frame: ((N, 3) m, (N, 3, 3)), batched
         (:meth:`fk` without the Jacobians)."""
-        return self.fk(q)[:2]
+        p, r, _ = self._fk(q, jacobian=False)
+        return p, r
 
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """TCP poses and Jacobians at joint values q (N, dof), world frame, batched: ((N, 3) m,
@@ -228,6 +229,11 @@ class _Kinematics:
         yourdfpy's FK of the same URDF to 1e-12 mm; PyBullet's own FK is up to 1e-4 mm off both
         (it turns joints in single precision): ``tests/test_ik.py::test_batched_fk_is_pybullets_fk``.
         """
+        p, r, jac = self._fk(q, jacobian=True)
+        assert jac is not None
+        return p, r, jac
+
+    def _fk(self, q: np.ndarray, jacobian: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         if self._chain is None:
             self._chain = self._read_chain()
         fixed, prismatic, tail = self._chain
@@ -245,6 +251,8 @@ class _Kinematics:
             z[:, j], o[:, j] = t[:, :3, 2], t[:, :3, 3]
         t = t @ tail
         p = t[:, :3, 3]
+        if not jacobian:
+            return p, t[:, :3, :3], None
         jac = np.empty((n, 6, dof))
         d = p[:, None] - o  # (np.cross costs ~25 us a call at any size: written out)
         jac[:, 0] = z[..., 1] * d[..., 2] - z[..., 2] * d[..., 1]
