@@ -6,9 +6,9 @@ methods meet the same residuals (1e-3 mm, 1e-3 deg) from the same seed. Executio
 trajectory under position control at 1 ms steps and is compared with real time and with a bare
 ``stepSimulation`` loop of the same length on the same world (the floor any execution pays).
 
-It also prices the IK's direct PyBullet layer (``cell.ik``): one FK call of its inner loop
-against the same FK through :class:`cell.world.World`'s mm-valued methods
-(``set_joint_positions`` + ``link_poses``), times the FK calls a DLS sample makes; and the work
+It also prices the IK's FK (``cell.ik``): one call of its compiled URDF chain (with the
+Jacobian) against PyBullet's FK called directly and through :class:`cell.world.World`'s
+mm-valued methods (``set_joint_positions`` + ``link_poses``); and the work
 around the IK, each against the DLS IK's time: the search for the start configuration
 (``cell.startpose``), the collision check of the joint path against the stand, the belt and a
 sole-sized block (``cell.collisions``), and the motor-torque check (``cell.execute``); the
@@ -116,7 +116,7 @@ def main(argv=None) -> int:
         print(f"  execute + empty on_step  : {sim / wall_hook:6.1f}x real time "
               f"({1e6 * (wall_hook - wall_exec) / steps:.1f} us/step for the hook's arguments)")
         print(f"  tracking error mean {log.error_mean_mm:.3f} mm, max {log.error_max_mm:.3f} mm")
-        fk_routing(world, arm, pos, rot, t, res["dls"], args.repeat)
+        fk_routing(world, arm, args.repeat)
         batched_fk(arm, jt.q_rad, args.repeat)
         grid_ik(arm, pos, rot, q0, args.repeat)
     return 0
@@ -147,20 +147,26 @@ def grid_ik(arm, pos, rot, q0, repeat):
 
 
 def batched_fk(arm, q, repeat):
-    """FK of a whole joint trajectory: batched in numpy (what ``tcp_residuals`` checks every
-    controller sample with) against PyBullet's FK sample by sample."""
+    """FK of a whole joint trajectory: batched on the compiled chain (what ``tcp_residuals``
+    checks every controller sample with) against PyBullet's FK sample by sample."""
     kin = _Kinematics(arm)
     loop, _ = best_of(repeat, lambda: [kin.pose(x) for x in q])
     batch, _ = best_of(repeat, lambda: kin.poses(q))
-    print(f"FK of {len(q)} samples: PyBullet one by one {1e3 * loop:.1f} ms, batched numpy "
+    print(f"FK of {len(q)} samples: PyBullet one by one {1e3 * loop:.1f} ms, batched "
           f"{1e3 * batch:.1f} ms ({loop / batch:.1f}x faster)")
 
 
-def fk_routing(world, arm, pos, rot, t, ik_wall, repeat, calls=20000):
-    """The IK's FK call direct vs through World's mm methods, and its share of a DLS sample."""
+def fk_routing(world, arm, repeat, calls=20000):
+    """One FK call of the IK (and its Jacobian) on the URDF's compiled chain, against PyBullet's
+    FK called directly and through World's mm methods."""
     kin = _Kinematics(arm)
     q = arm.joints()
     body, joints, tool = arm.body, arm.joint_indices, [arm.tool_index]
+    q1 = q[None]
+
+    def compiled():
+        for _ in range(calls):
+            kin.fk(q1)
 
     def direct():
         for _ in range(calls):
@@ -172,24 +178,12 @@ def fk_routing(world, arm, pos, rot, t, ik_wall, repeat, calls=20000):
             p, r = world.link_poses(body, tool)
             p * M_PER_MM  # the solver works in m
 
-    n_fk = 0
-    pose = _Kinematics.pose
-
-    def counted(self, q):
-        nonlocal n_fk
-        n_fk += 1
-        return pose(self, q)
-
-    with mock.patch.object(_Kinematics, "pose", counted):
-        solve_ik(arm, pos, rot, t_s=t, q0=q)
-    per_sample = n_fk / len(t)
+    wall_c, _ = best_of(repeat, compiled)
     wall_d, _ = best_of(repeat, direct)
     wall_w, _ = best_of(repeat, through_world)
-    d_us, w_us = 1e6 * wall_d / calls, 1e6 * wall_w / calls
-    share = (w_us - d_us) * per_sample * 1e-6 * len(t) / ik_wall
-    print(f"IK's FK call: direct {d_us:.2f} us, through World {w_us:.2f} us "
-          f"({w_us / d_us:.2f}x); {per_sample:.2f} FK calls a sample: through World the DLS IK "
-          f"would take {100 * share:+.1f} % (FK alone; the Jacobian calls would add more)")
+    c_us, d_us, w_us = (1e6 * w / calls for w in (wall_c, wall_d, wall_w))
+    print(f"IK's FK call: compiled chain with its Jacobian {c_us:.2f} us; PyBullet's FK alone "
+          f"{d_us:.2f} us direct ({d_us / c_us:.1f}x), {w_us:.2f} us through World ({w_us / c_us:.1f}x)")
 
 
 def around_the_ik(world, arm, pos, rot, jt, ik_wall, repeat):

@@ -1,23 +1,25 @@
 """Inverse kinematics along a TCP trajectory: :func:`solve_ik` -> :class:`JointTrajectory`.
 
-IK is damped least squares on PyBullet's analytic Jacobian, warm-started from the previous sample
-extrapolated linearly, so a sample at 1 kHz costs about one Newton step (1.5 FK calls). Measured
-against PyBullet's own ``calculateInverseKinematics`` (null-space mode, called again until the
-same residual is met) on a 7,300-sample rim: about 2.5x faster (~21 k vs ~8.5 k samples per CPU
-second here); ``benchmarks/bench_robot.py`` prints both.
+IK is damped least squares on the arm's FK and analytic Jacobian, warm-started from the previous
+sample extrapolated linearly, so a sample at 1 kHz costs about one Newton step. The FK is the
+URDF's own chain (its joint origins and axes, read from its XML), composed in compiled loops
+(:func:`_fk_rows`, :func:`_dls_rows`; numba, loaded on first use like the dispenser's): exact to
+1e-12 mm against yourdfpy, where PyBullet's own FK rounds to single precision (1e-4 mm off). On
+a 7,300-sample rim it solves ~36 k samples per CPU second, 5.5x PyBullet's
+``calculateInverseKinematics`` (null-space mode, called again until the same residual is met),
+where it was 1.8-2.5x when it called PyBullet's FK and Jacobian (``benchmarks/bench_robot.py``
+prints both). The same solver takes many poses at once (:func:`solve_near`, the start search).
 
-This module and :mod:`cell.world` are the only ones that import PyBullet. The solver works at
-PyBullet's scale, metres and radians, for two reasons: its inner loop calls PyBullet's FK and
-Jacobian directly, because through World's mm-valued methods (``set_joint_positions`` +
-``link_poses``) one FK call costs 11-16 us against 6.3 us, which would make the IK 16-30 %
-slower from the FK calls alone (``benchmarks/bench_robot.py``); and the damped least squares weighs
-1 m of position error as 1 rad of orientation error (its ``damping`` is in those units).
-Targets come in and residuals go out in mm.
+This module and :mod:`cell.world` are the only ones that import PyBullet: for
+``method="pybullet"``, the first sample's seed and the diagnosis of a failure. The solver works
+in metres and radians: its damped least squares weighs 1 m of position error as 1 rad of
+orientation error (``damping`` is in those units). Targets come in and residuals go out in mm.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 import os
@@ -164,17 +166,224 @@ def _rotvec(r: np.ndarray) -> np.ndarray:
     return v * (math.atan2(s, c) / s)
 
 
-def _rotvecs(r: np.ndarray) -> np.ndarray:
-    """(N, 3) rotation vectors of (N, 3, 3) rotations (:func:`_rotvec`, batched)."""
-    v = 0.5 * np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]],
-                       axis=1)
-    c = 0.5 * (np.trace(r, axis1=1, axis2=2) - 1.0)
-    s = np.sqrt(np.einsum("ij,ij->i", v, v))
-    out = v * np.where(s < 1e-12, 1.0, np.arctan2(s, c) / np.maximum(s, 1e-300))[:, None]
-    far = c < -0.9
-    if far.any():
-        out[far] = Rotation.from_matrix(r[far]).as_rotvec()
-    return out
+# -- the FK and DLS, compiled with numba on first use ----------------------------------------------
+# Measured on the whole command (benchmarks/bench_startup.py, bench_robot.py): a warm `solecell
+# run` 8.2 s against 10.7 s with the DLS on PyBullet's FK and Jacobian (~60 us a Newton step,
+# here ~2 us) and the batch in numpy (~0.15 ms a step for a handful of rows); the start search
+# 0.04 s against 0.15 s. The price: ~5 s of compiling once per install (a fresh clone's first
+# run), and ~20 ms of cache load per process on top of numba's own start-up, which the
+# dispenser pays anyway.
+
+_FK_ROWS = None  # the compiled _fk_rows, which _dls_rows calls (set by _kernels)
+
+
+def _fk_rows(fixed, shift, tail, q, p, r, jac, want_jac):
+    """FK of the rows of q (N, dof): p (N, 3) m, r (N, 3, 3), and with ``want_jac`` jac (N, 6,
+    dof). ``fixed[j]`` (4, 4) takes joint j-1's frame to joint j's (which moves about or, where
+    ``shift[j]``, along its z axis), ``tail`` the last joint's frame to the TCP."""
+    n, dof = q.shape
+    t = np.empty((3, 4))
+    u = np.empty((3, 4))
+    z = np.empty((dof, 3))
+    o = np.empty((dof, 3))
+    for i in range(n):
+        for j in range(dof):
+            f = fixed[j]
+            if j == 0:
+                for a in range(3):
+                    for b in range(4):
+                        t[a, b] = f[a, b]
+            else:
+                for a in range(3):
+                    for b in range(4):
+                        u[a, b] = t[a, 0] * f[0, b] + t[a, 1] * f[1, b] + t[a, 2] * f[2, b]
+                    u[a, 3] += t[a, 3]
+                t, u = u, t
+            x = q[i, j]
+            if shift[j]:
+                for a in range(3):
+                    t[a, 3] += x * t[a, 2]
+            else:
+                c, s = math.cos(x), math.sin(x)
+                for a in range(3):
+                    x0, x1 = t[a, 0], t[a, 1]
+                    t[a, 0] = c * x0 + s * x1
+                    t[a, 1] = c * x1 - s * x0
+            for a in range(3):
+                z[j, a] = t[a, 2]
+                o[j, a] = t[a, 3]
+        for a in range(3):
+            for b in range(4):
+                u[a, b] = t[a, 0] * tail[0, b] + t[a, 1] * tail[1, b] + t[a, 2] * tail[2, b]
+            u[a, 3] += t[a, 3]
+            p[i, a] = u[a, 3]
+            for b in range(3):
+                r[i, a, b] = u[a, b]
+        if want_jac:
+            for j in range(dof):
+                if shift[j]:
+                    for a in range(3):
+                        jac[i, a, j] = z[j, a]
+                        jac[i, 3 + a, j] = 0.0
+                else:
+                    d0, d1, d2 = p[i, 0] - o[j, 0], p[i, 1] - o[j, 1], p[i, 2] - o[j, 2]
+                    jac[i, 0, j] = z[j, 1] * d2 - z[j, 2] * d1
+                    jac[i, 1, j] = z[j, 2] * d0 - z[j, 0] * d2
+                    jac[i, 2, j] = z[j, 0] * d1 - z[j, 1] * d0
+                    for a in range(3):
+                        jac[i, 3 + a, j] = z[j, a]
+
+
+def _rotvec_into(m, e):
+    """e[3:6] = the rotation vector of the rotation m (3, 3): from its skew part near identity,
+    through its quaternion beyond ~150 deg."""
+    v0, v1, v2 = 0.5 * (m[2, 1] - m[1, 2]), 0.5 * (m[0, 2] - m[2, 0]), 0.5 * (m[1, 0] - m[0, 1])
+    c = 0.5 * (m[0, 0] + m[1, 1] + m[2, 2] - 1.0)
+    s = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    if c >= -0.9:
+        k = 1.0 if s < 1e-12 else math.atan2(s, c) / s
+        e[3], e[4], e[5] = v0 * k, v1 * k, v2 * k
+        return
+    # near a half turn: the quaternion from the largest of its terms (Shepperd)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > m[0, 0] and tr > m[1, 1] and tr > m[2, 2]:
+        w = math.sqrt(1.0 + tr) * 0.5
+        x, y, zz = (m[2, 1] - m[1, 2]) / (4 * w), (m[0, 2] - m[2, 0]) / (4 * w), (m[1, 0] - m[0, 1]) / (4 * w)
+    elif m[0, 0] >= m[1, 1] and m[0, 0] >= m[2, 2]:
+        x = math.sqrt(1.0 + 2 * m[0, 0] - tr) * 0.5
+        w, y, zz = (m[2, 1] - m[1, 2]) / (4 * x), (m[0, 1] + m[1, 0]) / (4 * x), (m[0, 2] + m[2, 0]) / (4 * x)
+    elif m[1, 1] >= m[2, 2]:
+        y = math.sqrt(1.0 + 2 * m[1, 1] - tr) * 0.5
+        w, x, zz = (m[0, 2] - m[2, 0]) / (4 * y), (m[0, 1] + m[1, 0]) / (4 * y), (m[1, 2] + m[2, 1]) / (4 * y)
+    else:
+        zz = math.sqrt(1.0 + 2 * m[2, 2] - tr) * 0.5
+        w, x = (m[1, 0] - m[0, 1]) / (4 * zz), (m[0, 2] + m[2, 0]) / (4 * zz)
+        y = (m[1, 2] + m[2, 1]) / (4 * zz)
+    if w < 0:
+        w, x, y, zz = -w, -x, -y, -zz
+    sv = math.sqrt(x * x + y * y + zz * zz)
+    k = 2.0 * math.atan2(sv, w) / sv if sv > 1e-300 else 2.0
+    e[3], e[4], e[5] = x * k, y * k, zz * k
+
+
+def _solve_spd6(a, rhs, out):
+    """out = a^-1 rhs for a symmetric positive definite (6, 6) a (Cholesky; a is overwritten)."""
+    for j in range(6):
+        d = a[j, j]
+        for k in range(j):
+            d -= a[j, k] * a[j, k]
+        d = math.sqrt(d)
+        a[j, j] = d
+        for i in range(j + 1, 6):
+            x = a[i, j]
+            for k in range(j):
+                x -= a[i, k] * a[j, k]
+            a[i, j] = x / d
+    for i in range(6):  # L y = rhs
+        x = rhs[i]
+        for k in range(i):
+            x -= a[i, k] * out[k]
+        out[i] = x / a[i, i]
+    for i in range(5, -1, -1):  # L^T out = y
+        x = out[i]
+        for k in range(i + 1, 6):
+            x -= a[k, i] * out[k]
+        out[i] = x / a[i, i]
+
+
+def _dls_rows(fixed, shift, tail, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter, damping,
+              max_step, mid, weight, cap, use_pull, use_cap, pull_gain, relax, ep, eo, iters):
+    """:func:`_newton` on every row of q (N, dof) in place, toward the poses (p_t (N, 3),
+    r_t (N, 3, 3)); ep, eo, iters (N,) get the final errors and iterations. The pull (mid,
+    weight, cap: :func:`limit_pull`) acts where ``use_pull`` (its cap where ``use_cap``)."""
+    n, dof = q.shape
+    qi = np.empty((1, dof))
+    p = np.empty((1, 3))
+    r = np.empty((1, 3, 3))
+    jac = np.empty((1, 6, dof))
+    e = np.empty(6)
+    m = np.empty((3, 3))
+    a = np.empty((6, 6))
+    y = np.empty(6)
+    jg = np.empty(6)
+    dq = np.empty(dof)
+    g = np.empty(dof)
+    lam2 = damping * damping
+    for i in range(n):
+        for k in range(dof):
+            qi[0, k] = q[i, k]
+        for it in range(max_iter + relax + 1):
+            _FK_ROWS(fixed, shift, tail, qi, p, r, jac, True)
+            for c in range(3):
+                e[c] = p_t[i, c] - p[0, c]
+            for c in range(3):  # r_t r^T
+                for b in range(3):
+                    m[c, b] = (r_t[i, c, 0] * r[0, b, 0] + r_t[i, c, 1] * r[0, b, 1]
+                               + r_t[i, c, 2] * r[0, b, 2])
+            _rotvec_into(m, e)
+            ep_i = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            eo_i = math.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
+            if (ep_i <= tol_m and eo_i <= tol_rad and it >= relax) or it == max_iter + relax:
+                ep[i], eo[i], iters[i] = ep_i, eo_i, it
+                break
+            j = jac[0]
+            for c in range(6):  # a = J J^T + damping^2 I
+                for b in range(c + 1):
+                    x = 0.0
+                    for k in range(dof):
+                        x += j[c, k] * j[b, k]
+                    a[c, b] = x
+                    a[b, c] = x
+                a[c, c] += lam2
+            gain = 0.05 if it < relax else (pull_gain if it == 0 else 0.0)
+            pull = use_pull and gain > 0
+            if pull:  # J g, before the solve overwrites a
+                for k in range(dof):
+                    g[k] = weight[k] * (mid[k] - qi[0, k])
+                for c in range(6):
+                    x = 0.0
+                    for k in range(dof):
+                        x += j[c, k] * g[k]
+                    jg[c] = x
+            a2 = a.copy() if pull else a
+            _solve_spd6(a, e, y)
+            for k in range(dof):
+                x = 0.0
+                for c in range(6):
+                    x += j[c, k] * y[c]
+                dq[k] = x
+            if pull:
+                _solve_spd6(a2, jg, y)
+                scale = 1.0
+                for k in range(dof):
+                    x = 0.0
+                    for c in range(6):
+                        x += j[c, k] * y[c]
+                    g[k] = gain * (g[k] - x)  # the null-space step
+                    if it >= relax and use_cap:
+                        scale = min(scale, cap[k] / max(abs(g[k]), 1e-300))
+                for k in range(dof):
+                    dq[k] += g[k] * scale
+            step = 0.0
+            for k in range(dof):
+                step = max(step, abs(dq[k]))
+            scale = max_step / step if step > max_step else 1.0
+            for k in range(dof):
+                qi[0, k] = min(max(qi[0, k] + dq[k] * scale, lo[k]), hi[k])
+        for k in range(dof):
+            q[i, k] = qi[0, k]
+
+
+@functools.cache
+def _kernels():
+    global _FK_ROWS
+    import numba
+
+    jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+    _FK_ROWS = jit(_fk_rows)
+    for helper in ("_rotvec_into", "_solve_spd6"):
+        globals()[helper] = jit(globals()[helper])
+    return _FK_ROWS, jit(_dls_rows)
 
 
 class _Kinematics:
@@ -208,7 +417,7 @@ class _Kinematics:
         self._matrix, self._jacobian = pb.getMatrixFromQuaternion, pb.calculateJacobian
         self._ik = pb.calculateInverseKinematics
         self._joint_states = pb.getJointStates
-        self._chain: tuple | None = None  # read on the first batched FK (:meth:`poses`)
+        self._chain: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # see chain
 
     def poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """TCP poses at joint values q (N, dof), world frame: ((N, 3) m, (N, 3, 3)), batched
@@ -221,11 +430,12 @@ class _Kinematics:
         (N, 3, 3), (N, 6, dof) with linear rows in m/rad and angular rows in rad/rad).
 
         The chain is the URDF's (joint origins and axes from its XML, in double precision, on
-        the arm's base pose), composed in numpy with every joint turned about its frame's z axis;
+        the arm's base pose), composed in compiled loops (:func:`_fk_rows`) with every joint
+        turned about its frame's z axis;
         each joint's Jacobian column comes from that axis z and the joint's origin o:
-        (z x (p - o), z) for a turn, (z, 0) for a shift. 7 300 samples of the Indy7 in ~13 ms with
-        their Jacobians, where :meth:`pose` one by one takes ~116 ms (it resets the joints and
-        asks PyBullet for the link state each time; ``benchmarks/bench_robot.py``). It agrees with
+        (z x (p - o), z) for a turn, (z, 0) for a shift. 7 300 samples of the Indy7 in ~1 ms
+        (poses alone), where :meth:`pose` one by one takes ~94 ms (it resets the joints and asks
+        PyBullet for the link state each time; ``benchmarks/bench_robot.py``). It agrees with
         yourdfpy's FK of the same URDF to 1e-12 mm; PyBullet's own FK is up to 1e-4 mm off both
         (it turns joints in single precision): ``tests/test_ik.py::test_batched_fk_is_pybullets_fk``.
         """
@@ -234,37 +444,22 @@ class _Kinematics:
         return p, r, jac
 
     def _fk(self, q: np.ndarray, jacobian: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        q = np.ascontiguousarray(q, dtype=float)
+        n = len(q)
+        p, r = np.empty((n, 3)), np.empty((n, 3, 3))
+        jac = np.empty((n, 6, q.shape[1]) if jacobian else (0, 6, q.shape[1]))
+        _kernels()[0](*self.chain, q, p, r, jac, jacobian)
+        return p, r, (jac if jacobian else None)
+
+    @property
+    def chain(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The URDF's chain as the kernels take it: ``(fixed (dof, 4, 4), shift (dof,) bool,
+        tail (4, 4))`` (:meth:`_read_chain`), read once."""
         if self._chain is None:
             self._chain = self._read_chain()
-        fixed, prismatic, tail = self._chain
-        n, dof = q.shape
-        t = np.empty((n, 4, 4))
-        z, o = np.empty((n, dof, 3)), np.empty((n, dof, 3))
-        for j in range(dof):
-            t = np.broadcast_to(fixed[0], (n, 4, 4)).copy() if j == 0 else t @ fixed[j]
-            if prismatic[j]:  # a shift along the frame's z
-                t[:, :3, 3] += q[:, j, None] * t[:, :3, 2]
-            else:  # a turn about it: t @ Rz(q), by mixing t's first two columns
-                c, s = np.cos(q[:, j, None]), np.sin(q[:, j, None])
-                x, y = t[:, :3, 0].copy(), t[:, :3, 1].copy()
-                t[:, :3, 0], t[:, :3, 1] = c * x + s * y, c * y - s * x
-            z[:, j], o[:, j] = t[:, :3, 2], t[:, :3, 3]
-        t = t @ tail
-        p = t[:, :3, 3]
-        if not jacobian:
-            return p, t[:, :3, :3], None
-        jac = np.empty((n, 6, dof))
-        d = p[:, None] - o  # (np.cross costs ~25 us a call at any size: written out)
-        jac[:, 0] = z[..., 1] * d[..., 2] - z[..., 2] * d[..., 1]
-        jac[:, 1] = z[..., 2] * d[..., 0] - z[..., 0] * d[..., 2]
-        jac[:, 2] = z[..., 0] * d[..., 1] - z[..., 1] * d[..., 0]
-        jac[:, 3:] = np.swapaxes(z, 1, 2)
-        if any(prismatic):
-            shift = np.asarray(prismatic)
-            jac[:, :3, shift], jac[:, 3:, shift] = np.swapaxes(z[:, shift], 1, 2), 0.0
-        return p, t[:, :3, :3], jac
+        return self._chain
 
-    def _read_chain(self) -> tuple[list[np.ndarray], list[bool], np.ndarray]:
+    def _read_chain(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The chain from the URDF's XML: ``(fixed, prismatic, tail)``, with ``fixed[j]`` (4, 4)
         the transform from joint j-1's frame (the base's pose for j = 0) to joint j's, turned so
         that the joint moves about or along z; ``tail`` from the last joint's frame to the TCP."""
@@ -296,7 +491,7 @@ class _Kinematics:
                 acc = turn.T
         tcp = np.eye(4)
         tcp[:3, :3], tcp[:3, 3] = self.r_tcp, self.offset
-        return fixed, prismatic, acc @ tcp
+        return np.array(fixed), np.array(prismatic, dtype=bool), acc @ tcp
 
     def pose(self, q):
         """TCP ((3,) position in m, (3, 3) rotation) at q, world frame (the arm is left at q)."""
@@ -361,7 +556,20 @@ first joint at 1.3x its limit far from mid-range."""
 
 def _newton(kin: _Kinematics, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter, damping, max_step,
             pull=None, pull_gain=0.0, relax=0):
-    """Damped least squares from q toward the pose (p_t, r_t); returns (q, e_p, e_o, iters).
+    """Damped least squares from q (dof,) toward the pose (p_t (3,) m, r_t (3, 3)); returns (q,
+    e_p m, e_o rad, iterations): one row of :func:`_newton_batch`."""
+    q, ep, eo, it = _newton_batch(kin, p_t, r_t, q[None], lo, hi, tol_m, tol_rad, max_iter,
+                                  damping, max_step, pull, pull_gain, relax)
+    return q[0], float(ep[0]), float(eo[0]), int(it[0])
+
+
+def _newton_batch(kin: _Kinematics, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter, damping,
+                  max_step, pull=None, pull_gain=0.0, relax=0):
+    """Damped least squares for N poses at once, on the URDF's FK and Jacobian (compiled:
+    :func:`_dls_rows`): targets ``p_t`` (N, 3) or (3,) m and ``r_t`` (N, 3, 3) or (3, 3), seeds
+    ``q`` (N, dof), each row on its own until it meets the tolerances (or ``max_iter``), every
+    iterate within the joint limits and no joint moving more than ``max_step`` rad a step.
+    Returns (q (N, dof), e_p (N,) m, e_o (N,) rad, iterations (N,)).
 
     For a redundant arm, ``pull`` (:func:`limit_pull`, with a cap: the most each joint may move
     in one step, rad) moves the posture toward mid-range in the Jacobian's null space, which
@@ -370,70 +578,21 @@ def _newton(kin: _Kinematics, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter, dam
     sample's share of :data:`NULL_SPACE_TAU_S`), within the cap; ``relax`` more steps are taken,
     a twentieth of the way each, even once the tolerances are met (a start settling into its
     posture at a fixed target).
-    """
-    lam2 = damping * damping
-    for it in range(max_iter + relax + 1):
-        p, r = kin.pose(q)
-        e = np.concatenate([p_t - p, _rotvec(r_t @ r.T)])
-        ep, eo = math.sqrt(e[:3] @ e[:3]), math.sqrt(e[3:] @ e[3:])
-        if (ep <= tol_m and eo <= tol_rad and it >= relax) or it == max_iter + relax:
-            return q, ep, eo, it
-        j = kin.jacobian(q)
-        j_pinv = j.T @ np.linalg.inv(j @ j.T + lam2 * np.eye(6))
-        dq = j_pinv @ e
-        gain = 0.05 if it < relax else pull_gain if it == 0 else 0.0
-        if pull is not None and gain > 0:
-            g = pull[1] * (pull[0] - q)
-            null = gain * (g - j_pinv @ (j @ g))
-            if it >= relax and pull[2] is not None:
-                null *= min(1.0, float(np.min(pull[2] / np.maximum(np.abs(null), 1e-300))))
-            dq += null
-        step = np.abs(dq).max()
-        if step > max_step:
-            dq *= max_step / step
-        q = np.clip(q + dq, lo, hi)
-    raise AssertionError("unreachable")  # pragma: no cover
 
-
-def _newton_batch(kin: _Kinematics, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter, damping,
-                  max_step, pull=None, pull_gain=0.0, relax=0):
-    """:func:`_newton` for N poses at once, on the numpy FK (:meth:`_Kinematics.fk`): targets
-    ``p_t`` (N, 3) or (3,) m and ``r_t`` (N, 3, 3) or (3, 3), seeds ``q`` (N, dof); each row
-    takes the steps :func:`_newton` would take it, and stops when it meets the tolerances.
-    Returns (q (N, dof), e_p (N,) m, e_o (N,) rad, iterations (N,)).
-
-    Per row it is slower than :func:`_newton` for a handful of rows (a numpy FK call costs
-    ~0.1 ms at any N up to ~100) and much faster for many: the joint path's IK on a 2 000-point
-    grid is 5.5x faster with it (``benchmarks/bench_robot.py``, "grid IK")."""
-    q = np.array(q, dtype=float)
-    n = len(q)
-    p_t, r_t = np.broadcast_to(p_t, (n, 3)), np.broadcast_to(r_t, (n, 3, 3))
-    ep, eo, iters = np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
-    act = np.arange(n)
-    lam2 = damping * damping * np.eye(6)
-    for it in range(max_iter + relax + 1):
-        if not act.size:
-            break
-        p, r, j = kin.fk(q[act])
-        e = np.concatenate([p_t[act] - p, _rotvecs(r_t[act] @ np.swapaxes(r, 1, 2))], axis=1)
-        ep[act] = np.linalg.norm(e[:, :3], axis=1)
-        eo[act] = np.linalg.norm(e[:, 3:], axis=1)
-        iters[act] = it
-        going = ((ep[act] > tol_m) | (eo[act] > tol_rad) | (it < relax)) & (it < max_iter + relax)
-        act, e, j = act[going], e[going], j[going]
-        jt = np.swapaxes(j, 1, 2)
-        a = j @ jt + lam2
-        dq = (jt @ np.linalg.solve(a, e[..., None]))[..., 0]
-        gain = 0.05 if it < relax else pull_gain if it == 0 else 0.0
-        if pull is not None and gain > 0:
-            g = pull[1] * (pull[0] - q[act])
-            null = gain * (g - (jt @ np.linalg.solve(a, j @ g[..., None]))[..., 0])
-            if it >= relax and pull[2] is not None:
-                null *= np.minimum(1.0, np.min(pull[2] / np.maximum(np.abs(null), 1e-300),
-                                               axis=1))[:, None]
-            dq += null
-        dq *= np.minimum(1.0, max_step / np.maximum(np.abs(dq).max(axis=1), 1e-300))[:, None]
-        q[act] = np.clip(q[act] + dq, lo, hi)
+    A row-step costs ~2 us; on PyBullet's FK and Jacobian it took ~60 us, and in numpy over all
+    rows ~0.15 ms for a handful of rows (``benchmarks/bench_robot.py`` prints the IK's rate)."""
+    q = np.array(q, dtype=float, order="C")
+    n, dof = q.shape
+    p_t = np.ascontiguousarray(np.broadcast_to(p_t, (n, 3)), dtype=float)
+    r_t = np.ascontiguousarray(np.broadcast_to(r_t, (n, 3, 3)), dtype=float)
+    ep, eo, iters = np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64)
+    zero = np.zeros(dof)
+    mid, weight, cap = pull if pull is not None else (zero, zero, None)
+    _kernels()[1](*kin.chain, p_t, r_t, q, np.asarray(lo, dtype=float), np.asarray(hi, dtype=float),
+                  float(tol_m), float(tol_rad), int(max_iter), float(damping), float(max_step),
+                  np.asarray(mid, dtype=float), np.asarray(weight, dtype=float),
+                  zero if cap is None else np.asarray(cap, dtype=float), pull is not None,
+                  cap is not None, float(pull_gain), int(relax), ep, eo, iters)
     return q, ep, eo, iters
 
 
@@ -445,7 +604,7 @@ def _first_guess(kin: _Kinematics, p_t, r_t, q_home, lo, hi, damping, opts):
     if ep <= 1e-3 and eo <= 1e-2:
         return q
     q = q_home
-    p0, r0 = kin.pose(q)
+    p0, r0 = (x[0] for x in kin.poses(q[None]))
     ang = np.linalg.norm(_rotvec(r_t @ r0.T))
     k = max(int(np.linalg.norm(p_t - p0) / 0.02), int(ang / (10 * _DEG)), 1)
     slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([r0, r_t])))
@@ -666,7 +825,7 @@ def _solve_samples(arm, p_mm, r, t_s, q_seed, method, tol_mm, tol_deg, max_iter,
             guess = np.clip(2 * q - q_prev, lo, hi)
         else:  # only the last step's motion of the TCP is extrapolated: its null-space part
             # would add up sample after sample (the Panda's first joint raced to 1.2x its limit)
-            j = kin.jacobian(q)
+            j = kin.fk(q[None])[2][0]
             v = q - q_prev
             guess = np.clip(q + j.T @ np.linalg.solve(j @ j.T + damping ** 2 * np.eye(6), j @ v),
                             lo, hi)

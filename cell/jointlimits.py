@@ -227,7 +227,7 @@ COARSE_STEP = 12
 """Grid points per IK solve in order along the path (:func:`solve_joint_path`); the others are
 solved at once from the joint spline through those (:func:`cell.ik.solve_near`). At 12 (about
 5 mm apart on the default rim; the start search follows the path 17 mm apart) the IK of a
-2 000-point grid takes 40 ms instead of 221 ms one point after another, and the joints differ
+2 000-point grid takes 11 ms instead of 42 ms one point after another, and the joints differ
 by 5e-7 rad, inside the IK's tolerance (``benchmarks/bench_robot.py``, "grid IK")."""
 
 

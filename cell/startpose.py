@@ -21,9 +21,9 @@ the arm's kinematics, so a copy of a URDF gives the same start wherever the file
    samples: :class:`cell.collisions.Clearances`). A candidate whose path collides loses to any
    that does not; among the others the highest sum wins.
 
-The seeds, then the candidates, are solved together (:func:`cell.ik._newton_batch`, on the
-URDF's FK in numpy). Cost: 0.145 s on ``benchmarks/bench_robot.py``'s task (24 seeds, 48 samples
-tracked, 12 checked for collisions).
+The seeds, then the candidates, are solved together (:func:`cell.ik._newton_batch`). Cost: 0.04 s
+on ``benchmarks/bench_robot.py``'s task (24 seeds, 48 samples tracked, 12 checked for
+collisions; 0.15 s with the batch in numpy).
 """
 
 from __future__ import annotations

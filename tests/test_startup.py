@@ -1,5 +1,5 @@
 """Start-up: ``import cell`` and the CLI's parser load nothing heavy; public names resolve lazily;
-PyBullet's banner never reaches stderr; numba is loaded only by the stage that uses it."""
+PyBullet's banner never reaches stderr; numba is loaded only by the stages that use it."""
 
 from __future__ import annotations
 
@@ -73,9 +73,11 @@ def test_pybullet_banner_stays_off_stderr():
 
 
 def test_numba_waits_for_the_first_dispenser():
-    """The dispenser's compiled loops are its own: importing the stage loads no numba; the
-    first Dispenser does (checked in a fresh interpreter, as a command would)."""
-    assert "numba" not in _loaded_after("import cell.dispenser, cell.scanner, cell.planner")
+    """The dispenser's and the IK's compiled loops load numba when first used: importing their
+    stages loads none; the first Dispenser does (checked in a fresh interpreter, as a command
+    would)."""
+    assert "numba" not in _loaded_after("import cell.dispenser, cell.scanner, cell.planner, "
+                                        "cell.ik, cell.startpose, cell.jointlimits")
     code = ("import numpy as np\nfrom cell.world import World\nfrom cell.conveyor import URDF_PATH\n"
             "from cell.dispenser import Dispenser, GlueConfig\nwith World() as w:\n"
             "    body = w.load_urdf(URDF_PATH)\n"
