@@ -45,6 +45,7 @@ import numpy as np
 
 from .checks import check_array, check_number, check_points
 from .errors import CollisionError, InputError, RobotModelError
+from .geometry import bounds
 
 if TYPE_CHECKING:
     from .arm import Arm
@@ -178,8 +179,8 @@ def surface_points(vertices_mm, faces, spacing_mm: float = 1.0) -> np.ndarray:
         out.append((start + uu * (stop - start)).reshape(-1, 3))
     pts = np.vstack(out)
     cell = np.floor(pts / (0.5 * spacing_mm)).astype(np.int64)
-    cell -= cell.min(axis=0)
-    span = cell.max(axis=0) + 1
+    cell -= bounds(cell)[0]
+    span = bounds(cell)[1] + 1
     key = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
     return pts[np.sort(np.unique(key, return_index=True)[1])]
 
@@ -352,7 +353,7 @@ class Clearances:
         self.parts = {}
         for name, pts in parts.items():
             p = check_points(pts, f"parts[{name!r}]")
-            self.parts[name] = (p, cKDTree(p), p.min(axis=0), p.max(axis=0))
+            self.parts[name] = (p, cKDTree(p), *bounds(p))
 
         q_now = arm.joints()
         arm.set_joints(arm.reference_rad)

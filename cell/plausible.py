@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError, ScanError
+from .geometry import bounds
 
 __all__ = ["FOOTPRINT_LENGTH_MM", "FOOTPRINT_ASPECT", "footprint_problem", "check_whole_sole",
            "check_path_on_knots"]
@@ -74,7 +75,7 @@ def check_whole_sole(rim_points, cloud, belt: bool) -> None:
     if not belt:
         return
     rim = np.asarray(rim_points, dtype=float)[:, :2]
-    lo, hi = cloud[:, :2].min(axis=0), cloud[:, :2].max(axis=0)
+    lo, hi = bounds(cloud[:, :2])
     seg = np.linalg.norm(np.roll(rim, -1, axis=0) - rim, axis=1)
     for axis, side, bound in ((0, "x", lo[0]), (0, "x", hi[0]), (1, "y", lo[1]), (1, "y", hi[1])):
         near = np.abs(rim[:, axis] - bound) <= _EDGE_MM

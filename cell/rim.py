@@ -51,7 +51,7 @@ import numpy as np
 
 from .checks import check_array, check_cloud, check_number, check_points
 from .errors import InputError, RimError, ScanError
-from .geometry import loop_length, loop_tangents, resample_loop, signed_area
+from .geometry import bounds, loop_length, loop_tangents, resample_loop, signed_area
 
 __all__ = ["RimSettings", "Rim", "extract_rim", "inset_rim", "remove_belt"]
 
@@ -261,8 +261,9 @@ def _seed_loop(top: np.ndarray, sole: np.ndarray, s: RimSettings,
 
     h = s.voxel_mm
     pad = s.close_mm + 4 * h
-    lo = top[:, :2].min(axis=0) - pad
-    shape = np.ceil((top[:, :2].max(axis=0) + pad - lo) / h).astype(int) + 1
+    lo, hi = bounds(top[:, :2])
+    lo = lo - pad
+    shape = np.ceil((hi + pad - lo) / h).astype(int) + 1
     ij = np.floor((top[:, :2] - lo) / h).astype(int)
     mask = np.zeros(shape, bool)
     mask[ij[:, 0], ij[:, 1]] = True
@@ -315,8 +316,8 @@ def _flat(points: np.ndarray, rise_mm: float, cell: float) -> np.ndarray:
     """
     from scipy import ndimage
 
-    ij = np.floor((points[:, :2] - points[:, :2].min(axis=0)) / cell).astype(int)
-    zmax = np.full(ij.max(axis=0) + 1, -np.inf)
+    ij = np.floor((points[:, :2] - bounds(points[:, :2])[0]) / cell).astype(int)
+    zmax = np.full(bounds(ij)[1] + 1, -np.inf)
     np.maximum.at(zmax, (ij[:, 0], ij[:, 1]), points[:, 2])
     zmax = ndimage.maximum_filter(zmax, size=3, mode="constant", cval=-np.inf)
     return zmax[ij[:, 0], ij[:, 1]] - points[:, 2] < rise_mm
