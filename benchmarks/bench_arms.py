@@ -5,7 +5,7 @@ TCP offset, base and gains a user would give, as the README shows), one default 
 (``solecell run`` settings): coverage, tracking error max, TCP speed off the plan (20 ms means,
 as a fraction of the plan's top speed), the cycle time, the clearance found, the start found
 (joint-limit margin), the wall time of the IK stage (start search, IK, collision check) against
-the built-in arm's in the same run, and the warnings.
+the built-in arm's in the same run (after a warm-up cycle), and the warnings.
 
 Run: ``.venv/bin/python benchmarks/bench_arms.py [--arms indy7 xarm6]``.
 """
@@ -33,6 +33,8 @@ def main(argv=None) -> int:
     print(f"{'arm':10s} {'coverage':>8s} {'track max':>10s} {'speed err':>9s} {'cycle':>7s} "
           f"{'clearance':>9s} {'margin':>6s} {'IK stage':>14s}")
     base = None
+    with World() as w:  # warm-up: numba's start-up and the compiled loops' cache loads
+        simulate(RunSettings(robot=profiles["indy7"][0], layout=profiles["indy7"][1]), w)
     for name in args.arms:
         profile, layout = profiles[name]
         try:
