@@ -17,8 +17,10 @@ scanner noise, a full cell cycle, knots at 169 / 85 / 43). Three parts:
    sample is ``cell.cellrun.dataset_sample`` (a run folder), for before/after figures.
 2. *Throughput*: ``--n`` samples into a dataset with 1 worker (in this process, after a warm-up
    sample) and with 2 spawned workers (their start-up and warm-up included, as a user of
-   ``solecell dataset`` pays), and ``--n-run`` samples in the run format (``--sample-format
-   run``: figures, CSVs, PLY, STL) with 1 worker. "Once started" rates count from each worker's
+   ``solecell dataset`` pays), ``--rounds`` times alternately (each printed; the figures use each
+   worker count's best round: on a shared machine what 2 workers give depends on what else
+   runs), and ``--n-run`` samples in the run format (``--sample-format run``: figures, CSVs, PLY,
+   STL) with 1 worker. "Once started" rates count from each worker's
    first finished sample (finish times in the index), leaving out process start-up.
 3. *Size*: mean and largest .npz of the throughput run.
 
@@ -205,6 +207,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--n", type=int, default=24, help="samples per measured npz run")
     parser.add_argument("--n-run", type=int, default=6, help="samples of the run-format baseline")
+    parser.add_argument("--rounds", type=int, default=1,
+                        help="npz runs on 1 and 2 workers, alternated (the best of each is used)")
     parser.add_argument("--stage-seeds", type=int, default=8, help="samples timed stage by stage")
     parser.add_argument("--stage-repeat", type=int, default=2,
                         help="runs of each timed sample (the least CPU is kept)")
@@ -248,24 +252,26 @@ def throughput(args, fn: str, kwargs: dict) -> int:
         generate_dataset(1, Path(tmp) / "warm", seed=args.seed, workers=1, sample_fn=fn,
                          sample_kwargs=kwargs, progress=False)
         rate, steady, cpu, sizes = {}, {}, {}, []
-        runs = [("npz", 1, args.n), ("npz", 2, args.n), ("run", 1, args.n_run)]
+        runs = [("npz", 1, args.n), ("npz", 2, args.n)] * args.rounds + [("run", 1, args.n_run)]
         print(f"\nthroughput ({load()}):")
-        for fmt, workers, n in runs:
-            res = generate_dataset(n, Path(tmp) / f"{fmt}{workers}", seed=args.seed, workers=workers,
-                                   sample_fn=fn, sample_kwargs=kwargs, sample_format=fmt,
-                                   progress=False)
+        for k, (fmt, workers, n) in enumerate(runs):
+            res = generate_dataset(n, Path(tmp) / f"{fmt}{workers}-{k}", seed=args.seed,
+                                   workers=workers, sample_fn=fn, sample_kwargs=kwargs,
+                                   sample_format=fmt, progress=False)
             if not res.complete:
                 print(f"{fmt}, {workers} worker(s): {res.failed} sample(s) failed: {res.failures[0]}")
                 return 1
             rows = read_index(res.out_dir)
             if fmt == "npz" and workers == 1:
                 sizes = [r["size_bytes"] for r in rows]
-            key = (fmt, workers)
-            rate[key], steady[key] = res.samples_per_min, steady_rate(rows, workers)
-            cpu[key] = float(np.median([r["cpu_s"] for r in rows]))
+            key, now = (fmt, workers), steady_rate(rows, workers)
+            if now > steady.get(key, -1.0):  # the round with the best rate once started is kept
+                rate[key], steady[key] = res.samples_per_min, now
+                cpu[key] = float(np.median([r["cpu_s"] for r in rows]))
             print(f"  {fmt}, {workers} worker{'s' * (workers > 1)}: {n} samples in {res.wall_s:.1f} s = "
-                  f"{rate[key]:.1f} samples/min ({steady[key]:.1f} once started); {stage_table(rows)}")
-        print(f"  ({load()})")
+                  f"{res.samples_per_min:.1f} samples/min ({now:.1f} once started); "
+                  f"{stage_table(rows)}")
+        print(f"  ({load()}){'; the figures below: each worker count at its best round' * (args.rounds > 1)}")
     two, scale = rate["npz", 2], steady["npz", 2] / steady["npz", 1]
     print(f"\nnpz / run format, 1 worker: {rate['npz', 1] / rate['run', 1]:.2f}x samples/min")
     print(f"2 workers: {two:.1f} samples/min, target >= 40 {'met' if two >= 40 else 'NOT met'}; "
