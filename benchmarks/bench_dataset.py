@@ -16,12 +16,14 @@ scanner noise, a full cell cycle, knots at 169 / 85 / 43). Three parts:
    ``mkdir /tmp/before && git archive ee7084e | tar -x -C /tmp/before``), whose
    sample is ``cell.cellrun.dataset_sample`` (a run folder), for before/after figures.
 2. *Throughput*: ``--n`` samples into a dataset with 1 worker (in this process, after a warm-up
-   sample) and with 2 spawned workers (their start-up and warm-up included, as a user of
-   ``solecell dataset`` pays), ``--rounds`` times alternately (each printed; the figures use each
-   worker count's best round: on a shared machine what 2 workers give depends on what else
-   runs), and ``--n-run`` samples in the run format (``--sample-format run``: figures, CSVs, PLY,
-   STL) with 1 worker. "Once started" rates count from each worker's
-   first finished sample (finish times in the index), leaving out process start-up.
+   sample, with one OpenMP thread as every worker has) and with 2 spawned workers (their start-up
+   and warm-up included, as a user of ``solecell dataset`` pays), ``--rounds`` times alternately
+   (each printed; the figures are the medians of the rounds, and the scaling the median of each
+   round's 2 workers over the 1 worker just before: on a shared machine the load drifts from
+   minute to minute), and ``--n-run`` samples in the run format
+   (``--sample-format run``: figures, CSVs, PLY, STL) with 1 worker. "Once started" rates count
+   from each worker's first finished sample (finish times in the index), leaving out process
+   start-up.
 3. *Size*: mean and largest .npz of the throughput run.
 
 The machine is shared: the load average before and after each part is printed; read the ratios,
@@ -50,9 +52,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
+# One OpenMP thread here too, as in every worker (OpenBLAS reads it when numpy loads, open3d in
+# the first sample): the 1-worker run, in this process, then computes as each of the 2 workers
+# does, and the scaling compares workers, not threads (with 2 threads the 1-worker run's CPU
+# time was ~12 % above its wall time).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from cell.dataset import generate_dataset, read_index, sample_seed
+import numpy as np  # noqa: E402
+
+from cell.dataset import generate_dataset, read_index, sample_seed  # noqa: E402
 
 SAMPLE_FN = "cell.datasample.cell_sample"
 
@@ -208,7 +216,7 @@ def main(argv=None) -> int:
     parser.add_argument("--n", type=int, default=24, help="samples per measured npz run")
     parser.add_argument("--n-run", type=int, default=6, help="samples of the run-format baseline")
     parser.add_argument("--rounds", type=int, default=1,
-                        help="npz runs on 1 and 2 workers, alternated (the best of each is used)")
+                        help="npz runs on 1 and 2 workers, alternated (their medians are used)")
     parser.add_argument("--stage-seeds", type=int, default=8, help="samples timed stage by stage")
     parser.add_argument("--stage-repeat", type=int, default=2,
                         help="runs of each timed sample (the least CPU is kept)")
@@ -251,7 +259,8 @@ def throughput(args, fn: str, kwargs: dict) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         generate_dataset(1, Path(tmp) / "warm", seed=args.seed, workers=1, sample_fn=fn,
                          sample_kwargs=kwargs, progress=False)
-        rate, steady, cpu, sizes = {}, {}, {}, []
+        done: dict[tuple, list[tuple[float, float, float]]] = {}  # (rate, once started, cpu)
+        sizes: list[int] = []
         runs = [("npz", 1, args.n), ("npz", 2, args.n)] * args.rounds + [("run", 1, args.n_run)]
         print(f"\nthroughput ({load()}):")
         for k, (fmt, workers, n) in enumerate(runs):
@@ -264,15 +273,22 @@ def throughput(args, fn: str, kwargs: dict) -> int:
             rows = read_index(res.out_dir)
             if fmt == "npz" and workers == 1:
                 sizes = [r["size_bytes"] for r in rows]
-            key, now = (fmt, workers), steady_rate(rows, workers)
-            if now > steady.get(key, -1.0):  # the round with the best rate once started is kept
-                rate[key], steady[key] = res.samples_per_min, now
-                cpu[key] = float(np.median([r["cpu_s"] for r in rows]))
+            now = steady_rate(rows, workers)
+            done.setdefault((fmt, workers), []).append(
+                (res.samples_per_min, now, float(np.median([r["cpu_s"] for r in rows]))))
             print(f"  {fmt}, {workers} worker{'s' * (workers > 1)}: {n} samples in {res.wall_s:.1f} s = "
                   f"{res.samples_per_min:.1f} samples/min ({now:.1f} once started); "
                   f"{stage_table(rows)}")
-        print(f"  ({load()}){'; the figures below: each worker count at its best round' * (args.rounds > 1)}")
-    two, scale = rate["npz", 2], steady["npz", 2] / steady["npz", 1]
+        print(f"  ({load()})")
+    # each round's 2 workers against the 1 worker just before them (the machine's load drifts
+    # from minute to minute), the median of the rounds
+    pairs = [b[1] / a[1] for a, b in zip(done["npz", 1], done["npz", 2], strict=True)]
+    rate, steady, cpu = ({key: float(np.median([r[i] for r in rs])) for key, rs in done.items()}
+                         for i in range(3))
+    two, scale = rate["npz", 2], float(np.median(pairs))
+    if args.rounds > 1:
+        print(f"rounds: {args.rounds}, figures below their medians; scaling once started by round: "
+              + ", ".join(f"{p:.2f}x" for p in pairs))
     print(f"\nnpz / run format, 1 worker: {rate['npz', 1] / rate['run', 1]:.2f}x samples/min")
     print(f"2 workers: {two:.1f} samples/min, target >= 40 {'met' if two >= 40 else 'NOT met'}; "
           f"{two / rate['run', 1]:.2f}x the run-format sample on 1 worker")
