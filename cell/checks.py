@@ -168,9 +168,10 @@ def check_cloud(points: Any, name: str = "cloud") -> np.ndarray:
     pts = check_array(points, name, (None, 3))
     if len(pts) == 0:
         raise ScanError(f"{name} is empty")
-    # per column: numpy's reduction along axis 0 of an (N, 3) array is 10x slower (28 ms against
-    # 3 ms for a 450 k-point scan, checked twice per cycle)
-    extent = np.array([np.ptp(pts[:, k]) for k in range(3)])
+    from .geometry import bounds  # (geometry imports this module)
+
+    lo, hi = bounds(pts)  # column by column: 28 ms against 3 ms for a 450 k-point scan
+    extent = hi - lo
     if len(pts) > 1 and extent.max() < 2.0:
         raise InputError(f"{name} spans only {extent.round(4).tolist()}: in metres? "
                          "SoleCell reads clouds in mm (scale by 1000)")

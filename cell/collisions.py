@@ -179,8 +179,9 @@ def surface_points(vertices_mm, faces, spacing_mm: float = 1.0) -> np.ndarray:
         out.append((start + uu * (stop - start)).reshape(-1, 3))
     pts = np.vstack(out)
     cell = np.floor(pts / (0.5 * spacing_mm)).astype(np.int64)
-    cell -= bounds(cell)[0]
-    span = bounds(cell)[1] + 1
+    lo, hi = bounds(cell)
+    cell -= lo
+    span = hi - lo + 1
     key = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
     return pts[np.sort(np.unique(key, return_index=True)[1])]
 

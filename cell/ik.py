@@ -11,7 +11,7 @@ where it was 1.8-2.5x when it called PyBullet's FK and Jacobian (``benchmarks/be
 prints both). The same solver takes many poses at once (:func:`solve_near`, the start search).
 
 This module and :mod:`cell.world` are the only ones that import PyBullet: for
-``method="pybullet"``, the first sample's seed and the diagnosis of a failure. The solver works
+``method="pybullet"`` and the first sample's seed. The solver works
 in metres and radians: its damped least squares weighs 1 m of position error as 1 rad of
 orientation error (``damping`` is in those units). Targets come in and residuals go out in mm.
 """
@@ -155,15 +155,10 @@ class JointTrajectory:
 
 
 def _rotvec(r: np.ndarray) -> np.ndarray:
-    """Rotation vector of a 3x3 rotation (fast for small angles; scipy near pi)."""
-    v = 0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    c = 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0)
-    s = math.sqrt(v @ v)
-    if c < -0.9:
-        return Rotation.from_matrix(r).as_rotvec()
-    if s < 1e-12:
-        return v
-    return v * (math.atan2(s, c) / s)
+    """(3,) rotation vector of a 3x3 rotation: :func:`_rotvec_into`, the solver's own."""
+    e = np.empty(6)
+    _rotvec_into(np.ascontiguousarray(r, dtype=float), e)
+    return e[3:]
 
 
 # -- the FK and DLS, compiled with numba on first use ----------------------------------------------
@@ -173,9 +168,6 @@ def _rotvec(r: np.ndarray) -> np.ndarray:
 # 0.04 s against 0.15 s. The price: ~5 s of compiling once per install (a fresh clone's first
 # run), and ~20 ms of cache load per process on top of numba's own start-up, which the
 # dispenser pays anyway.
-
-_FK_ROWS = None  # the compiled _fk_rows, which _dls_rows calls (set by _kernels)
-
 
 def _fk_rows(fixed, shift, tail, q, p, r, jac, want_jac):
     """FK of the rows of q (N, dof): p (N, 3) m, r (N, 3, 3), and with ``want_jac`` jac (N, 6,
@@ -313,7 +305,7 @@ def _dls_rows(fixed, shift, tail, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter,
         for k in range(dof):
             qi[0, k] = q[i, k]
         for it in range(max_iter + relax + 1):
-            _FK_ROWS(fixed, shift, tail, qi, p, r, jac, True)
+            _fk_rows(fixed, shift, tail, qi, p, r, jac, True)
             for c in range(3):
                 e[c] = p_t[i, c] - p[0, c]
             for c in range(3):  # r_t r^T
@@ -376,21 +368,21 @@ def _dls_rows(fixed, shift, tail, p_t, r_t, q, lo, hi, tol_m, tol_rad, max_iter,
 
 @functools.cache
 def _kernels():
-    global _FK_ROWS
+    """The compiled ``(_fk_rows, _dls_rows)``; the module's names are bound to the compiled
+    helpers first, which is how :func:`_dls_rows` calls them compiled."""
     import numba
 
     jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-    _FK_ROWS = jit(_fk_rows)
-    for helper in ("_rotvec_into", "_solve_spd6"):
-        globals()[helper] = jit(globals()[helper])
-    return _FK_ROWS, jit(_dls_rows)
+    for name in ("_fk_rows", "_rotvec_into", "_solve_spd6"):
+        globals()[name] = jit(globals()[name])
+    return _fk_rows, jit(_dls_rows)
 
 
 class _Kinematics:
-    """PyBullet's FK and world-frame Jacobian of the arm's TCP at joint values q, in metres.
-
-    The IK's inner loop: PyBullet's functions are bound once and called directly (see the
-    module docstring for why not through :class:`cell.world.World`).
+    """The arm's TCP kinematics at joint values q, world frame, metres: the URDF's chain,
+    compiled (:meth:`fk`, :meth:`poses`: what the solver uses), and PyBullet's own FK, Jacobian
+    and IK (:meth:`pose`, :meth:`jacobian`, :meth:`pybullet_ik`: ``method="pybullet"``, the
+    first sample's seed, and the tests' independent reference), called directly.
     """
 
     def __init__(self, arm: Arm):
@@ -460,10 +452,10 @@ class _Kinematics:
         return self._chain
 
     def _read_chain(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The chain from the URDF's XML: ``(fixed, prismatic, tail)``, with ``fixed[j]`` (4, 4)
+        """The chain from the URDF's XML: ``(fixed, shift, tail)``, with ``fixed[j]`` (4, 4)
         the transform from joint j-1's frame (the base's pose for j = 0) to joint j's, turned so
         that the joint moves about or along z; ``tail`` from the last joint's frame to the TCP."""
-        from .profile import movable_chain, urdf_joint_origins, urdf_tree
+        from .profile import MOVABLE, urdf_joint_origins, urdf_tree
 
         arm = self.arm
         _, parent = urdf_tree(arm.urdf)
@@ -472,26 +464,26 @@ class _Kinematics:
         while link in parent:  # tool to root
             name, kind, link = parent[link]
             chain.append((name, kind))
-        assert movable_chain(parent, arm.tool_link) == tuple(arm.joint_names), "chain mismatch"
+        assert tuple(n for n, k in reversed(chain) if k in MOVABLE) == tuple(arm.joint_names)
         acc = np.eye(4)  # the URDF's root link frame in the world
         acc[:3, :3] = Rotation.from_quat(arm.base_orientation_xyzw).as_matrix()
         acc[:3, 3] = to_m(arm.base_position_mm)
-        fixed, prismatic = [], []
+        fixed, shift = [], []
         for name, kind in reversed(chain):
             xyz, rpy, axis = origins[name]
             step = np.eye(4)
             step[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()  # URDF: Rz(y) Ry(p) Rx(r)
             step[:3, 3] = xyz
             acc = acc @ step
-            if kind in ("revolute", "continuous", "prismatic"):
+            if kind in MOVABLE:
                 turn = np.eye(4)  # a rotation taking z to the axis
                 turn[:3, :3] = Rotation.align_vectors([axis], [[0.0, 0.0, 1.0]])[0].as_matrix()
                 fixed.append(acc @ turn)
-                prismatic.append(kind == "prismatic")
+                shift.append(kind == "prismatic")
                 acc = turn.T
         tcp = np.eye(4)
         tcp[:3, :3], tcp[:3, 3] = self.r_tcp, self.offset
-        return np.array(fixed), np.array(prismatic, dtype=bool), acc @ tcp
+        return np.array(fixed), np.array(shift, dtype=bool), acc @ tcp
 
     def pose(self, q):
         """TCP ((3,) position in m, (3, 3) rotation) at q, world frame (the arm is left at q)."""
@@ -669,7 +661,7 @@ def solve_near(arm: Arm, positions_mm, rotations, seeds_rad, *, tol_mm: float = 
                tol_deg: float = 1e-4, max_iter: int = 20, damping: float = 1e-4) -> np.ndarray:
     """(N, dof) joint values for TCP poses, each by damped least squares from its own seed
     (N, dof) (e.g. an interpolation of its neighbours' solutions), within the joint limits; all
-    at once on the URDF's FK in numpy (:func:`_newton_batch`).
+    at once (:func:`_newton_batch`).
 
     Raises:
         ReachError: a pose not met from its seed (``index``).
@@ -724,7 +716,7 @@ def solve_ik(arm: Arm, positions_mm, rotations, *, t_s=None, q0=None, method: st
         q0: (dof,) seed of the first sample; default ``arm.home_rad``, or if the arm has no
             home, the start found by :func:`cell.startpose.find_start` (the same for any copy
             of a URDF: nothing depends on its path).
-        method: ``"dls"`` (damped least squares on PyBullet's Jacobian, the default: fastest,
+        method: ``"dls"`` (damped least squares on the URDF's chain, the default: fastest,
             see ``benchmarks/bench_robot.py``) or ``"pybullet"`` (``calculateInverseKinematics``
             in null-space mode, repeated from its own answer).
         tol_mm: position residual to reach per sample, mm.
@@ -853,11 +845,13 @@ SINGULAR_RATIO = 1e-3
 (the arm stretched, folded or with two axes aligned: it cannot move the TCP in every direction)."""
 
 
-def singularity(jacobian: np.ndarray) -> float:
+def singularity(jacobian: np.ndarray):
     """Smallest over largest singular value of a (6, dof) Jacobian (m/rad and rad/rad rows):
-    0 at a singularity, up to 1 when every direction is as easy as every other."""
+    0 at a singularity, up to 1 when every direction is as easy as every other. For (N, 6, dof)
+    Jacobians, (N,) of them."""
     sv = np.linalg.svd(jacobian, compute_uv=False)
-    return float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
+    ratio = np.where(sv[..., 0] > 0, sv[..., -1] / np.where(sv[..., 0] > 0, sv[..., 0], 1.0), 0.0)
+    return float(ratio) if ratio.ndim == 0 else ratio
 
 
 def _fail(kin, k, p_mm, r_t, q, ep, eo, tol_m, tol_rad, damping, seed=None):
@@ -869,16 +863,15 @@ def _fail(kin, k, p_mm, r_t, q, ep, eo, tol_m, tol_rad, damping, seed=None):
     at = f"sample {k} at ({p_mm[0]:.1f}, {p_mm[1]:.1f}, {p_mm[2]:.1f}) mm"
     res = f"residual {ep / M_PER_MM:.3g} mm / {eo / _DEG:.3g} deg"
     if seed is not None:
-        ratio = singularity(kin.jacobian(np.asarray(seed, dtype=float)).copy())
+        ratio = singularity(kin.fk(np.asarray(seed, dtype=float)[None])[2][0])
         if ratio < SINGULAR_RATIO:
             raise ReachError(f"{at}: singular start: the home configuration "
                              f"{np.round(seed, 3).tolist()} rad is singular (singular value "
                              f"ratio {ratio:.1e}), so the IK cannot leave it toward the path "
                              f"({res}); give another home or let the start be searched "
                              "(no home)", index=k, reason="singular")
-    p, r = kin.pose(q)
+    p, r, j = (x[0] for x in kin.fk(q[None]))
     e = np.concatenate([to_m(p_mm) - p, _rotvec(r_t @ r.T)])
-    j = kin.jacobian(q).copy()
     dq = j.T @ np.linalg.solve(j @ j.T + damping ** 2 * np.eye(6), e)
     span = np.maximum(np.where(np.isfinite(arm.upper_rad - arm.lower_rad),
                                arm.upper_rad - arm.lower_rad, 1.0), 1.0)

@@ -263,8 +263,7 @@ def solve_joint_path(arm: Arm, u, tcp: Callable[[np.ndarray], tuple[np.ndarray, 
     acc = acceleration_limits(acceleration_limit, arm.dof)
     # tight tolerances: the residual's jitter from point to point would be curvature of q(u).
     # The branch is followed in order at every COARSE_STEP-th point (warm-started, as solve_ik
-    # does); every point is then solved at once from the joint spline through those, by one
-    # FK (the batched one: PyBullet's rounds to single precision, 0.05-0.3 um of jitter).
+    # does); every point is then solved at once from the joint spline through those.
     p, r = tcp(u)
     coarse = np.unique(np.r_[np.arange(0, len(u), COARSE_STEP), len(u) - 1])
     q_c, _, _ = solve_points(arm, p[coarse], r[coarse], t_s=1e-3 * coarse, q0=q0, tol_mm=1e-4,

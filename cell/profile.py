@@ -19,8 +19,11 @@ from .checks import check_array, check_number
 from .errors import InputError
 
 __all__ = ["RobotProfile", "DEFAULT_JOINT_ACCELERATION_RAD_S2", "urdf_chain", "urdf_tree",
-           "urdf_joint_origins",
-           "movable_chain"]
+           "urdf_joint_origins", "movable_chain", "MOVABLE"]
+
+MOVABLE = ("revolute", "continuous", "prismatic")
+"""URDF joint types that move (the others: fixed, and floating or planar, which a serial arm's
+chain does not have)."""
 
 DEFAULT_JOINT_ACCELERATION_RAD_S2 = 10.0
 """The acceleration limit of every joint of an arm whose profile gives none, in [rad/s^2].
@@ -171,7 +174,7 @@ def movable_chain(parent: dict[str, tuple[str, str, str]], tool_link: str) -> tu
     while link in parent and link not in seen:
         seen.add(link)
         name, kind, link = parent[link]
-        if kind in ("revolute", "continuous", "prismatic"):
+        if kind in MOVABLE:
             names.append(name)
     return tuple(reversed(names))
 

@@ -31,6 +31,7 @@ import numpy as np
 from .checks import check_array, check_number, check_points, check_unit_quaternion
 from .errors import CellError, InputError, MeshError, RobotModelError
 from .io import atomic_path, write_csv
+from .profile import MOVABLE
 
 __all__ = ["ReplayScene", "write_replay", "scene_from_run", "arm_frames", "chain_joints",
            "write_droplets_csv", "DROPLET_COLUMNS", "BEAD_RGB"]
@@ -46,7 +47,6 @@ BEAD_RGB = (255, 31, 200)
 SOLE_MAX_FACES = 150_000
 LINK_MAX_FACES = 4_000
 PATH_MAX_POINTS = 20_000
-_MOVABLE = ("revolute", "continuous", "prismatic")
 
 
 def _empty(*shape: int):
@@ -266,7 +266,7 @@ def _fk(model, joint_names: tuple[str, ...], q: np.ndarray) -> dict[str, np.ndar
         for j in children.get(parent, []):
             m = poses[parent] @ (np.eye(4) if j.origin is None else j.origin)
             x = value.get(j.name)
-            if x is not None and j.type in _MOVABLE:
+            if x is not None and j.type in MOVABLE:
                 axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
                 axis = axis / np.linalg.norm(axis)
                 motion = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()

@@ -133,7 +133,14 @@ def find_start(arm: Arm, positions_mm, rotations, *, clearances: Clearances | No
             follows the path (``index`` the sample where the one that got farthest stopped;
             ``reason`` "out of reach" or "singular").
     """
-    from .ik import NULL_SPACE_SPEED, NULL_SPACE_TAU_S, _Kinematics, _newton_batch, limit_pull
+    from .ik import (
+        NULL_SPACE_SPEED,
+        NULL_SPACE_TAU_S,
+        _Kinematics,
+        _newton_batch,
+        limit_pull,
+        singularity,
+    )
 
     p = check_points(positions_mm, "positions_mm")
     r = check_rotations(rotations, len(p))
@@ -197,8 +204,7 @@ def find_start(arm: Arm, positions_mm, rotations, *, clearances: Clearances | No
     # 4: scores along the path, each term in [0, 1]
     margins = [float(np.clip((np.minimum(qs - lo, hi - qs) / span).min(), 0.0, 1.0))
                for qs in paths]
-    sv = [np.linalg.svd(kin.fk(qs)[2], compute_uv=False) for qs in paths]
-    conds = [float((v[:, -1] / v[:, 0]).min()) for v in sv]  # :func:`cell.ik.singularity`
+    conds = [float(singularity(kin.fk(qs)[2]).min()) for qs in paths]
     best_cond = max(conds) or 1.0
     order = sorted(range(len(paths)), key=lambda i: -(margins[i] + conds[i] / best_cond))
     clear: dict[int, float | None] = {}  # the candidates measured for collisions
