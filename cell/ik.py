@@ -5,7 +5,7 @@ sample extrapolated linearly, so a sample at 1 kHz costs about one Newton step. 
 URDF's own chain (its joint origins and axes, read from its XML), composed in compiled loops
 (:func:`_fk_rows`, :func:`_dls_rows`; numba, loaded on first use like the dispenser's): exact to
 1e-12 mm against yourdfpy, where PyBullet's own FK rounds to single precision (1e-4 mm off). On
-a 7,300-sample rim it solves ~36 k samples per CPU second, 5.5x PyBullet's
+a 7,300-sample rim it solves 36-46 k samples per CPU second, 4.0-5.5x PyBullet's
 ``calculateInverseKinematics`` (null-space mode, called again until the same residual is met),
 where it was 1.8-2.5x when it called PyBullet's FK and Jacobian (``benchmarks/bench_robot.py``
 prints both). The same solver takes many poses at once (:func:`solve_near`, the start search).
